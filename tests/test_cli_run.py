@@ -109,3 +109,35 @@ def test_export_arrays(tmp_path):
     vol = np.einsum("ij,ij->i", np.cross(x[:, 1] - x[:, 0], x[:, 3] - x[:, 0]), x[:, 4] - x[:, 0])
     assert np.all(vol > 0)
     assert _cornea("export", str(scene), "-o", str(tmp_path / "m.txt")).returncode == 2
+
+
+def _read_vtu(path):
+    """{name: array} of a binary (base64, UInt64 header) VTU file, plus the piece's sizes."""
+    import base64
+    import xml.etree.ElementTree as ET
+
+    types = {"Float64": "<f8", "Int64": "<i8", "Int32": "<i4", "UInt8": "u1"}
+    root = ET.parse(path).getroot()
+    assert root.get("header_type") == "UInt64"
+    piece = root.find(".//Piece")
+    arrays = {}
+    for da in root.iter("DataArray"):
+        raw = base64.b64decode(da.text)
+        n = int(np.frombuffer(raw[:8], "<u8")[0])
+        assert n == len(raw) - 8
+        a = np.frombuffer(raw[8:], types[da.get("type")])
+        arrays[da.get("Name") or "points"] = a.reshape(-1, int(da.get("NumberOfComponents")))
+    return arrays, int(piece.get("NumberOfPoints")), int(piece.get("NumberOfCells"))
+
+
+def test_vtu_fields_decode_to_the_solution(small_runs):
+    """The ParaView files hold the solved displacement (binary arrays decode exactly)."""
+    out = small_runs["serial"]
+    sol = np.load(out / "solution.npz")["displacement"][-1]
+    trusses, n_pts, n_cells = _read_vtu(sorted((out / "fields").glob("trusses_*.vtu"))[-1])
+    np.testing.assert_array_equal(trusses["displacement"], sol)
+    assert trusses["points"].shape == (n_pts, 3) and trusses["connectivity"].shape == (2 * n_cells, 1)
+    assert np.all(trusses["stretch"] > 0.9) and set(np.unique(trusses["kind"])) <= {0, 1}
+    surface, n_pts, n_cells = _read_vtu(out / "fields" / "anterior_surface.vtu")
+    assert surface["connectivity"].max() == n_pts - 1 and len(surface["types"]) == n_cells
+    assert np.all(np.isfinite(surface["thickness_mm"])) and np.all(surface["thickness_mm"] > 0.4)

@@ -5,6 +5,15 @@ geometry -> mesh -> microstructure / materials -> model (forms + trusses)
 -> solvers -> scene / cli / output.
 """
 
+import os
+
+# One BLAS/OpenMP thread per process unless the user says otherwise: parallelism here is MPI
+# ranks, and the BLAS calls are small (fits, dense factor blocks), so a second thread only
+# spins: numpy's lstsq of the clinical surface fit took 90 ms with 2 threads on a 2-core
+# machine with one core busy, 5 ms with 1. Must run before numpy loads OpenBLAS.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 # The one place the wheel's bootstrap runs: it must precede every dolfinx/petsc4py import,
 # and every submodule import passes through this package's __init__ first.
 import dolfinx_solver  # noqa: F401

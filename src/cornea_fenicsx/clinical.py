@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import optics, pachymetry
-from .output import atomic_write_text
+from .output import VTU_HEADER, atomic_write_text, vtk_array, vtu_cells
 
 ZONE_MM = 8.0
 KMAX_ZONE_MM = 5.0
@@ -84,30 +84,17 @@ def anterior_surface_vtu(grid, displacement) -> str:
     x, y = positions[ids, 0], positions[ids, 1]
     axial = optics.power_D(surf.surface, x, y, "axial")
     tangential = optics.power_D(surf.surface, x, y, "tangential")
-    tmap = dict(zip(zip(thick.i.ravel(), thick.j.ravel()), thick.thickness_mm.ravel()))
-    t = np.array([tmap[(i, j)] for i, j in grid.node_ijs[ids, :2]])
+    by_column = np.full((grid.params.n_meridian + 1,) * 2, np.nan)
+    by_column[thick.i.ravel(), thick.j.ravel()] = thick.thickness_mm.ravel()
+    t = by_column[grid.node_ijs[ids, 0], grid.node_ijs[ids, 1]]
 
-    def arr(a, fmt="%.9g"):
-        return " ".join(fmt % v for v in np.ravel(a))
-
-    n, m = len(ids), len(quads)
-    return f"""<?xml version="1.0"?>
-<VTKFile type="UnstructuredGrid" version="0.1" byte_order="LittleEndian">
-<UnstructuredGrid><Piece NumberOfPoints="{n}" NumberOfCells="{m}">
-<Points><DataArray type="Float64" NumberOfComponents="3" format="ascii">{arr(grid.nodes[ids])}</DataArray></Points>
-<Cells>
-<DataArray type="Int64" Name="connectivity" format="ascii">{arr(local[quads], '%d')}</DataArray>
-<DataArray type="Int64" Name="offsets" format="ascii">{arr(4 * np.arange(1, m + 1), '%d')}</DataArray>
-<DataArray type="UInt8" Name="types" format="ascii">{arr(np.full(m, 9), '%d')}</DataArray>
-</Cells>
-<PointData Vectors="displacement">
-<DataArray type="Float64" Name="displacement" NumberOfComponents="3" format="ascii">{arr(displacement[ids])}</DataArray>
-<DataArray type="Float64" Name="axial_power_D" format="ascii">{arr(axial)}</DataArray>
-<DataArray type="Float64" Name="tangential_power_D" format="ascii">{arr(tangential)}</DataArray>
-<DataArray type="Float64" Name="thickness_mm" format="ascii">{arr(t)}</DataArray>
-</PointData>
-</Piece></UnstructuredGrid></VTKFile>
-"""
+    point_data = [vtk_array(displacement[ids], "Float64", "displacement", 3), vtk_array(axial, "Float64", "axial_power_D"),
+                  vtk_array(tangential, "Float64", "tangential_power_D"), vtk_array(t, "Float64", "thickness_mm")]
+    return (VTU_HEADER + f'<UnstructuredGrid><Piece NumberOfPoints="{len(ids)}" NumberOfCells="{len(quads)}">\n'
+            f"<Points>{vtk_array(grid.nodes[ids], 'Float64', components=3)}</Points>\n"
+            + vtu_cells(local[quads], 9)
+            + '<PointData Vectors="displacement">\n' + "\n".join(point_data)
+            + "\n</PointData>\n</Piece></UnstructuredGrid></VTKFile>\n")
 
 
 def write_anterior_surface(path: Path, grid, displacement) -> None:

@@ -6,6 +6,7 @@ Rank 0 writes; gathered arrays are in grid node order (the order of `cornea expo
 
 from __future__ import annotations
 
+import base64
 import csv
 import io
 import json
@@ -137,31 +138,40 @@ def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float)
     plt.close(fig)
 
 
+VTK_TYPES = {"Float64": "<f8", "Int64": "<i8", "Int32": "<i4", "UInt8": "u1"}
+VTU_HEADER = ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
+              'byte_order="LittleEndian" header_type="UInt64">\n')
+
+
+def vtk_array(values, vtk_type: str, name: str = "", components: int = 1) -> str:
+    """One VTK XML DataArray, format "binary": base64 of a UInt64 byte count then the raw
+    little-endian values (ASCII formatting cost ~10x more: 0.5 s a level for the trusswork)."""
+    raw = np.ascontiguousarray(np.ravel(values), dtype=VTK_TYPES[vtk_type]).tobytes()
+    data = base64.b64encode(np.uint64(len(raw)).tobytes() + raw).decode("ascii")
+    label = f' Name="{name}"' if name else ""
+    return (f'<DataArray type="{vtk_type}"{label} NumberOfComponents="{components}" '
+            f'format="binary">{data}</DataArray>')
+
+
+def vtu_cells(connectivity: np.ndarray, vtk_cell_type: int) -> str:
+    """The <Cells> block for cells of one type; connectivity (cells, nodes per cell)."""
+    n, k = connectivity.shape
+    return ("<Cells>\n" + vtk_array(connectivity, "Int64", "connectivity") + "\n"
+            + vtk_array(k * np.arange(1, n + 1), "Int64", "offsets") + "\n"
+            + vtk_array(np.full(n, vtk_cell_type), "UInt8", "types") + "\n</Cells>\n")
+
+
 def truss_vtu(nodes: np.ndarray, displacement: np.ndarray, pairs: np.ndarray, kind: np.ndarray,
               stretch: np.ndarray, force: np.ndarray) -> str:
-    """The trusswork as a VTK unstructured grid of lines (ASCII), reference points with the
+    """The trusswork as a VTK unstructured grid of lines, reference points with the
     displacement as point data (use ParaView's Warp By Vector)."""
-    def arr(a, fmt):
-        return " ".join(fmt % v for v in np.ravel(a))
-
-    n_pts, n_lines = len(nodes), len(pairs)
-    return f"""<?xml version="1.0"?>
-<VTKFile type="UnstructuredGrid" version="0.1" byte_order="LittleEndian">
-<UnstructuredGrid><Piece NumberOfPoints="{n_pts}" NumberOfCells="{n_lines}">
-<Points><DataArray type="Float64" NumberOfComponents="3" format="ascii">{arr(nodes, '%.9g')}</DataArray></Points>
-<Cells>
-<DataArray type="Int64" Name="connectivity" format="ascii">{arr(pairs, '%d')}</DataArray>
-<DataArray type="Int64" Name="offsets" format="ascii">{arr(2 * np.arange(1, n_lines + 1), '%d')}</DataArray>
-<DataArray type="UInt8" Name="types" format="ascii">{arr(np.full(n_lines, 3), '%d')}</DataArray>
-</Cells>
-<PointData Vectors="displacement"><DataArray type="Float64" Name="displacement" NumberOfComponents="3" format="ascii">{arr(displacement, '%.9g')}</DataArray></PointData>
-<CellData Scalars="stretch">
-<DataArray type="Float64" Name="stretch" format="ascii">{arr(stretch, '%.9g')}</DataArray>
-<DataArray type="Float64" Name="force_N" format="ascii">{arr(force, '%.9g')}</DataArray>
-<DataArray type="Int32" Name="kind" format="ascii">{arr(kind, '%d')}</DataArray>
-</CellData>
-</Piece></UnstructuredGrid></VTKFile>
-"""
+    return (VTU_HEADER + f'<UnstructuredGrid><Piece NumberOfPoints="{len(nodes)}" NumberOfCells="{len(pairs)}">\n'
+            f"<Points>{vtk_array(nodes, 'Float64', components=3)}</Points>\n"
+            + vtu_cells(np.asarray(pairs), 3)
+            + '<PointData Vectors="displacement">' + vtk_array(displacement, "Float64", "displacement", 3)
+            + '</PointData>\n<CellData Scalars="stretch">\n'
+            + vtk_array(stretch, "Float64", "stretch") + "\n" + vtk_array(force, "Float64", "force_N") + "\n"
+            + vtk_array(kind, "Int32", "kind") + "\n</CellData>\n</Piece></UnstructuredGrid></VTKFile>\n")
 
 
 def pvd(entries: list[tuple[float, str]]) -> str:
