@@ -22,8 +22,11 @@ from .truss_assembly import TrussAssembler
 
 MMHG_TO_MPA = 1.33322e-4
 # The Mooney-Rivlin tangent kernel is long; -O3 -march=native makes it ~25 % faster than
-# dolfinx's default -O2 (the JIT cache is per machine, so native code is safe).
-JIT_OPTIONS = {"cffi_extra_compile_args": ["-O3", "-march=native", "-g0"]}
+# dolfinx's default -O2 (the JIT cache is per machine, so native code is safe), and letting
+# the compiler reassociate (-ffast-math) another 1.7x (ECM tangent at N_M = 26: 47 -> 28 ms).
+# -fno-finite-math-only keeps NaN/Inf semantics: a collapsed element (J <= 0) must still give
+# a NaN residual that the solvers detect, not whatever the optimiser assumed.
+JIT_OPTIONS = {"cffi_extra_compile_args": ["-O3", "-march=native", "-g0", "-ffast-math", "-fno-finite-math-only"]}
 CFL_3D_SAFETY = 1.5
 MODEL_KINDS = ("coupled", "ecm-only", "variance-based")
 LIMBUS_KINDS = ("clamped", "pinned", "roller")
