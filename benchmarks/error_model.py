@@ -6,8 +6,11 @@ apex displacement at 15 and 30 mmHg is fitted, per level, by the separable Richa
 
     u(N_M, N_L) = u* + A N_M^-p + B N_L^-q                  (least squares over all meshes)
 
-(p, q by a grid search, u*, A, B linear). The resolution chooser (cornea_fenicsx/resolution.py)
-bounds the relative error by (|A| N_M^-p + |B| N_L^-q) / |u*|, the larger of the two levels.
+(p, q by a grid search over [0.25, 4], u*, A, B linear) over the meshes with N_M >= 16 and
+N_L >= 3 (coarser ones are pre-asymptotic: N_L = 1 alone moves the ecm-only apex by 4 %). The
+resolution chooser (cornea_fenicsx/resolution.py) bounds the relative error by
+(|A| N_M^-p + |B| N_L^-q) / |u*| plus the fit's largest relative residual, the larger of the
+two levels, and only picks meshes at least as fine as the fitted ones.
 Writes benchmarks/out/error_model_runs.csv and the fit to
 src/cornea_fenicsx/data/error_model.json (shipped with the package; re-run this script and
 commit the file when a model or element changes).
@@ -33,6 +36,7 @@ from _runner import ROOT, progress, run_cornea, warm_meshes  # noqa: E402
 OUT = ROOT / "benchmarks" / "out"
 MODEL_FILE = ROOT / "src" / "cornea_fenicsx" / "data" / "error_model.json"
 LEVELS = (15.0, 30.0)
+FIT_MIN_N_MERIDIAN, FIT_MIN_N_LAYERS = 16, 3
 COMMON = ['mesh.symmetry="quarter"', "loading.iop_mmHg=[5.0, 10.0, 15.0, 20.0, 25.0, 30.0]"]
 # the verification matrix (docs/accuracy.md): Table 2's mu2 < 0 loses ellipticity without the
 # collagen, so the ecm-only cornea does not reach 15 mmHg with it
@@ -66,22 +70,24 @@ def run_family(kind, element, scene, extra, grid, quick):
 def fit_level(n_m, n_l, u):
     """Least-squares (u*, A, p, B, q) of u = u* + A n_m^-p + B n_l^-q; p, q on a 0.05 grid."""
     best = None
-    for p in np.arange(0.5, 4.01, 0.05):
-        for q in np.arange(0.5, 4.01, 0.05):
+    for p in np.arange(0.25, 4.01, 0.05):
+        for q in np.arange(0.25, 4.01, 0.05):
             X = np.column_stack([np.ones_like(u), n_m**-p, n_l**-q])
             coef, *_ = np.linalg.lstsq(X, u, rcond=None)
             rms = float(np.sqrt(np.mean((X @ coef - u) ** 2)))
             if best is None or rms < best[0]:
                 best = (rms, coef, p, q)
     rms, (u_star, a, b), p, q = best
+    worst = float(np.max(np.abs(u_star + a * n_m**-p + b * n_l**-q - u)) / abs(u_star))
     return {"u_star_mm": float(u_star), "A_mm": float(a), "p": round(float(p), 2), "B_mm": float(b),
-            "q": round(float(q), 2), "fit_rms_mm": rms}
+            "q": round(float(q), 2), "fit_rms_mm": rms, "fit_max_relative_residual": worst}
 
 
 def fit(rows):
     families = {}
     for (kind, element) in FAMILIES:
-        mine = [r for r in rows if r["kind"] == kind and r["element"] == element and r["status"] == "ok"]
+        mine = [r for r in rows if r["kind"] == kind and r["element"] == element and r["status"] == "ok"
+                and int(r["n_meridian"]) >= FIT_MIN_N_MERIDIAN and int(r["n_layers"]) >= FIT_MIN_N_LAYERS]
         if len(mine) < 5:
             continue
         n_m = np.array([float(r["n_meridian"]) for r in mine])
@@ -93,7 +99,8 @@ def fit(rows):
                                          "n_layers_range": [int(n_l.min()), int(n_l.max())]}
         for lv, f in levels.items():
             progress(f"{kind}/{element} @ {lv} mmHg: u* = {f['u_star_mm']:.6f} mm, "
-                     f"A = {f['A_mm']:+.4g} N_M^-{f['p']}, B = {f['B_mm']:+.4g} N_L^-{f['q']}, rms {f['fit_rms_mm']:.2e}")
+                     f"A = {f['A_mm']:+.4g} N_M^-{f['p']}, B = {f['B_mm']:+.4g} N_L^-{f['q']}, "
+                     f"largest residual {100 * f['fit_max_relative_residual']:.3f} %")
     return families
 
 

@@ -102,10 +102,7 @@ def cmd_check(args) -> int:
     from .scene import load_scene
 
     scene = load_scene(args.scene, args.set)
-    sym = scene.resolved_mesh.symmetry
-    sym = f"auto -> {sym}" if scene.mesh.symmetry == "auto" else sym
-    print(f"{args.scene}: valid ({scene.model.kind}, N_M={scene.mesh.n_meridian}, "
-          f"N_L={scene.mesh.n_layers}, symmetry {sym}, {scene.solver.method})")
+    print(f"{args.scene}: valid ({scene.model.kind}, {scene.describe_mesh()}, {scene.solver.method})")
     return 0
 
 
@@ -119,9 +116,8 @@ def cmd_run(args) -> int:
     scene = load_scene(args.scene, args.set)
     restart = None if args.restart is None else read_restart(args.restart, scene)
     outdir = args.output or args.restart or Path("results") / args.scene.stem
-    if scene.mesh.symmetry == "auto" and MPI.COMM_WORLD.rank == 0 and not args.quiet:
-        print(f"mesh.symmetry = auto: solving the {scene.resolved_mesh.symmetry} model "
-              "(the smallest part that geometry, damage and loading allow)")
+    if "auto" in (scene.mesh.symmetry, scene.mesh.resolution) and MPI.COMM_WORLD.rank == 0 and not args.quiet:
+        print(f"mesh: {scene.describe_mesh()}")
     summary = Job(scene, outdir, MPI.COMM_WORLD, quiet=args.quiet, restart=restart).run()
     if MPI.COMM_WORLD.rank == 0 and not args.quiet:
         last = summary["steps"][-1]

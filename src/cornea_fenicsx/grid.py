@@ -23,16 +23,23 @@ from .errors import InputError
 from .geometry import CorneaGeometry
 
 SYMMETRIES = ("full", "half", "quarter", "auto")  # auto: resolved by the scene (scene.Scene.resolved_mesh)
+RESOLUTIONS = ("manual", "auto")  # auto: N_M, N_L from the error model (resolution.py)
 
 
 @dataclass(frozen=True)
 class MeshParameters:
-    """Discretisation: N_M elements along each principal meridian diameter, N_L layers (odd)."""
+    """Discretisation: N_M elements along each principal meridian diameter, N_L layers (odd).
+
+    resolution = "auto" (ecm-only and variance-based models only) replaces n_meridian and
+    n_layers by the cheapest mesh whose predicted relative apex-displacement error is at most
+    target_error (resolution.py)."""
 
     n_meridian: int = 26
     n_layers: int = 3
     symmetry: str = "full"  # full | half (x >= 0) | quarter (x >= 0, y >= 0) | auto
     reference_nodes: str = ""  # .npz of node coordinates in grid order replacing the geometry's (reference.py)
+    resolution: str = "manual"  # manual | auto
+    target_error: float = 0.01  # relative apex-displacement error for resolution = "auto" (1 = 100 %)
 
     def __post_init__(self):
         for name in ("n_meridian", "n_layers"):
@@ -49,8 +56,14 @@ class MeshParameters:
         if self.symmetry in ("half", "quarter") and self.n_meridian % 2:
             raise InputError("symmetry", f"'{self.symmetry}' needs an even n_meridian "
                              f"(got {self.n_meridian})")
+        if self.resolution not in RESOLUTIONS:
+            raise InputError("resolution", f"must be one of {', '.join(RESOLUTIONS)} (got {self.resolution!r})")
+        if not 1e-4 <= self.target_error <= 0.5:
+            raise InputError("target_error", f"must be in [1e-4, 0.5] (relative error; got {self.target_error})")
         if not isinstance(self.reference_nodes, str):
             raise InputError("reference_nodes", f"must be a string (got {self.reference_nodes!r})")
+        if self.reference_nodes and self.resolution == "auto":
+            raise InputError("resolution", "'auto' cannot be combined with reference_nodes (the file fixes the mesh)")
         if self.reference_nodes:
             from .reference import check_reference_nodes
             check_reference_nodes(self)

@@ -211,7 +211,10 @@ class Job:
         scene, model = self.scene, self.model
         report = mesh_report(model.cmesh.grid, scene.geometry)
         report["symmetry_requested"] = scene.mesh.symmetry
-        report["dofs"] = int(3 * len(model.cmesh.grid.nodes))
+        choice = scene.resolution_choice
+        report["resolution"] = choice.report() if choice else {"requested": "manual"}
+        imap = model.V.dofmap.index_map  # (q2 has edge, face and cell nodes too)
+        report["dofs"] = int(imap.size_global * model.V.dofmap.index_map_bs)
         summary = {"schema": SUMMARY_SCHEMA, "status": status, "failure": failure,
                    "scene": scene.to_dict(), "versions": versions(),
                    "mpi_ranks": self.comm.size, "mesh": report,
@@ -234,7 +237,8 @@ class Job:
         summary = self._write_tables(status, None if failure is None else str(failure))
         if self.scene.output.plots and self.steps:
             out.plot_iop_apex(self.outdir / "iop_apex.png", self.steps,
-                              f"{self.scene.model.kind}, N_M={self.scene.mesh.n_meridian}, N_L={self.scene.mesh.n_layers}")
+                              f"{self.scene.model.kind}, N_M={self.model.cmesh.grid.params.n_meridian}, "
+                              f"N_L={self.model.cmesh.grid.params.n_layers}")
             out.plot_si_profile(self.outdir / "si_profile.png", self.model.cmesh.grid,
                                 self.displacements[-1], self.steps[-1]["iop_mmHg"])
         if self.scene.output.clinical and self.steps:

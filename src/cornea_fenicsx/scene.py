@@ -21,6 +21,7 @@ from .geometry import CorneaGeometry
 from .grid import MeshParameters
 from .constituents import Materials
 from .model import LIMBUS_KINDS, ModelParameters
+from .resolution import ResolutionChoice, choose
 from .reference import TopographyParameters, check_scene, resolve_paths, surface_symmetry
 from .solvers.dynamic_relaxation import DynamicRelaxationOptions
 from .solvers.newton import NewtonOptions
@@ -116,12 +117,24 @@ class Scene:
         if sym == "quarter" and not dmg.symmetric_about_y0:
             raise InputError("mesh.symmetry", "'quarter' needs a damage field symmetric about "
                              "y = 0 (damage.centre_y_mm = 0); use 'half' for a cone on the SI meridian")
+        if self.mesh.resolution == "auto":
+            if self.model.kind == "coupled":
+                raise InputError("mesh.resolution", "'auto' is for the ecm-only and variance-based models: the "
+                                 "coupled model's mesh sets its f-bar, part of its physics; allowed: 'manual'")
+            self.resolution_choice  # raises InputError if no mesh meets the target
 
-    def cheapest_symmetry(self) -> str:
+    @property
+    def resolution_choice(self) -> ResolutionChoice | None:
+        """The mesh picked by mesh.resolution = 'auto' (None when 'manual')."""
+        if self.mesh.resolution != "auto":
+            return None
+        return choose(self.model.kind, self.model.element, self.mesh.target_error)
+
+    def cheapest_symmetry(self, n_meridian: int | None = None) -> str:
         """The smallest symmetric part the geometry, damage and loading allow: the biconic, the
         trusswork (even N_M), the IOP and the limbus are mirror-symmetric about x = 0 and
         y = 0; a damage field may break either plane."""
-        if self.mesh.n_meridian % 2:
+        if (n_meridian or self.mesh.n_meridian) % 2:
             return "full"
         about_x0, about_y0 = surface_symmetry(self)  # an elevation map may break either plane
         if self.damage.symmetric_about_x0 and about_x0:
@@ -130,10 +143,26 @@ class Scene:
 
     @property
     def resolved_mesh(self) -> MeshParameters:
-        """The mesh parameters with 'auto' symmetry replaced by the cheapest valid one."""
-        if self.mesh.symmetry != "auto":
-            return self.mesh
-        return dataclasses.replace(self.mesh, symmetry=self.cheapest_symmetry())
+        """The mesh parameters with 'auto' resolution replaced by the chosen N_M, N_L and 'auto'
+        symmetry by the cheapest valid one."""
+        mesh, choice = self.mesh, self.resolution_choice
+        if choice is not None:  # (target_error back to its default: one cache file per mesh)
+            mesh = dataclasses.replace(mesh, n_meridian=choice.n_meridian, n_layers=choice.n_layers,
+                                       resolution="manual", target_error=MeshParameters.target_error)
+        if mesh.symmetry == "auto":
+            mesh = dataclasses.replace(mesh, symmetry=self.cheapest_symmetry(mesh.n_meridian))
+        return mesh
+
+    def describe_mesh(self) -> str:
+        """One line on the mesh solved, saying what 'auto' chose and why."""
+        mesh, choice = self.resolved_mesh, self.resolution_choice
+        text = f"N_M={mesh.n_meridian}, N_L={mesh.n_layers}"
+        if choice is not None:
+            text += (f" (resolution auto: predicted apex error {100 * choice.predicted_error:.2g} % <= "
+                     f"{100 * choice.target_error:.2g} %{', extrapolated' if choice.extrapolated else ''})")
+        if self.mesh.symmetry == "auto":
+            return text + f", symmetry auto -> {mesh.symmetry}"
+        return text + f", symmetry {mesh.symmetry}"
 
     def with_values(self, values: dict) -> "Scene":
         """A copy with dotted keys replaced, e.g. {'materials.collagen.k1_MPa': 2.0}, validated."""
@@ -259,7 +288,18 @@ def load_scene(path: Path, overrides: list[str] = ()) -> Scene:
     """Read, override and validate a scene file. Relative file paths (reference.PATH_KEYS) are
     relative to the scene file's directory, those given by --set to the current directory."""
     table = resolve_paths(read_table(path), Path(path).absolute().parent)
-    return build(Scene, resolve_paths(apply_overrides(table, list(overrides)), Path.cwd()))
+    table = resolve_paths(apply_overrides(table, list(overrides)), Path.cwd())
+    _check_resolution_keys(table.get("mesh"))
+    return build(Scene, table)
+
+
+def _check_resolution_keys(mesh) -> None:
+    """With resolution = 'auto' the mesh size is chosen, so giving it as well is a contradiction."""
+    if isinstance(mesh, dict) and mesh.get("resolution") == "auto":
+        for key in ("n_meridian", "n_layers"):
+            if key in mesh:
+                raise InputError(f"mesh.{key}", "must not be given with mesh.resolution = 'auto' "
+                                 "(the resolution chooses it); remove it or set resolution = 'manual'")
 
 
 def scene_to_toml(scene: Scene) -> str:
@@ -291,5 +331,9 @@ def scene_to_toml(scene: Scene) -> str:
         for k, v in subs.items():
             emit(v, path + [k])
 
-    emit(scene.to_dict(), [])
+    table = scene.to_dict()
+    if scene.mesh.resolution == "auto":  # chosen, not given (load_scene refuses both)
+        for key in ("n_meridian", "n_layers"):
+            table["mesh"].pop(key)
+    emit(table, [])
     return "\n".join(lines).lstrip() + "\n"
