@@ -189,5 +189,34 @@ def warm_jit(jobs: list[tuple[Path, list[str]]], workdir: Path) -> None:
                    workdir / f"warm{k}", timeout_s=300)
 
 
+def write_notes_csv(path: Path, rows: list[dict], columns: list[str], notes: list[str]) -> None:
+    """CSV with leading '# ' note lines (what the columns mean), written atomically."""
+    import csv
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as fh:
+        fh.write("".join(f"{n}\n" for n in notes))
+        w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def read_notes_csv(path: Path, ints: tuple, floats: tuple) -> list[dict]:
+    """The rows of a write_notes_csv file, the named columns converted (blank: 0 / NaN)."""
+    import csv
+    import math
+
+    with open(path) as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    for r in rows:
+        for k in ints:
+            r[k] = int(r[k]) if r[k] not in ("", "None") else 0
+        for k in floats:
+            r[k] = float(r[k]) if r[k] != "" else math.nan
+    return rows
+
+
 def progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)

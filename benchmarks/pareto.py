@@ -34,7 +34,6 @@ Runs are sequential; on a shared machine the timings are noisy (compare ratios w
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import math
 import sys
@@ -185,26 +184,17 @@ NOTES = [
 ]
 
 
+INT_COLUMNS = ("n_m", "n_l", "ranks", "exit", "dofs", "iterations", "substeps", "cutbacks", "levels_done")
+FLOAT_COLUMNS = ("wall_s", "cpu_s", "ramp_s", "peak_rss_mb", "peak_rss_max_rank_mb", "iop_reached", "apex_mm",
+                 "ref_apex_mm", "solver_rel_err_same_mesh", "finest_apex_mm", "mesh_dependence_rel")
+
+
 def write_csv(rows, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as fh:
-        fh.write("\n".join(NOTES) + "\n")
-        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow(r)
+    R.write_notes_csv(path, rows, COLUMNS, NOTES)
 
 
 def read_csv(path: Path) -> list[dict]:
-    with open(path) as fh:
-        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
-    for r in rows:
-        for k in ("n_m", "n_l", "ranks", "exit", "dofs", "iterations", "substeps", "cutbacks", "levels_done"):
-            r[k] = int(r[k]) if r[k] not in ("", "None") else 0
-        for k in ("wall_s", "cpu_s", "ramp_s", "peak_rss_mb", "peak_rss_max_rank_mb", "iop_reached", "apex_mm",
-                  "ref_apex_mm", "solver_rel_err_same_mesh", "finest_apex_mm", "mesh_dependence_rel"):
-            r[k] = float(r[k]) if r[k] != "" else math.nan
-    return rows
+    return R.read_notes_csv(path, INT_COLUMNS, FLOAT_COLUMNS)
 
 
 def _fmt(v, spec):

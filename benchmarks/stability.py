@@ -36,7 +36,6 @@ y = IOP; filled = level converged, cross = the level that failed, per solver), a
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import sys
 import tempfile
@@ -79,27 +78,17 @@ def run_name(r) -> str:
 
 
 def write_csv(rows, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as fh:
-        fh.write("# benchmarks/stability.py: half model, keratoconus scene, IOP levels "
-                 + ", ".join(f"{v:g}" for v in LEVELS) + " mmHg; one `cornea run` per row.\n")
-        fh.write("# highest_level_mmHg: last output level converged; last_converged_mmHg: last IOP "
-                 "converged (may be a cut-back sub-step past it); reason: the solver's, from summary.json.\n")
-        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow(r)
+    notes = ["# benchmarks/stability.py: half model, keratoconus scene, IOP levels "
+             + ", ".join(f"{v:g}" for v in LEVELS) + " mmHg; one `cornea run` per row.",
+             "# highest_level_mmHg: last output level converged; last_converged_mmHg: last IOP "
+             "converged (may be a cut-back sub-step past it); reason: the solver's, from summary.json."]
+    R.write_notes_csv(path, rows, COLUMNS, notes)
 
 
 def read_csv(path: Path) -> list[dict]:
-    with open(path) as fh:
-        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
-    for r in rows:
-        for k in ("n_m", "exit", "levels_done", "iterations", "substeps", "cutbacks"):
-            r[k] = int(r[k]) if r[k] not in ("", "None") else 0
-        for k in ("d_max", "highest_level_mmHg", "last_converged_mmHg", "wall_s", "cpu_s", "ramp_s", "apex_mm", "peak_rss_mb"):
-            r[k] = float(r[k]) if r[k] != "" else math.nan
-    return rows
+    return R.read_notes_csv(path, ("n_m", "exit", "levels_done", "iterations", "substeps", "cutbacks"),
+                            ("d_max", "highest_level_mmHg", "last_converged_mmHg", "wall_s", "cpu_s", "ramp_s",
+                             "apex_mm", "peak_rss_mb"))
 
 
 def print_table(rows) -> None:

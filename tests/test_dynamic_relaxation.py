@@ -360,6 +360,30 @@ def test_callback_exception_restores_u():
     assert np.array_equal(gather(u), u0)
 
 
+@pytest.mark.parametrize("mass", ["gershgorin", "block"])
+def test_non_finite_tangent_fails_cleanly_and_restores_u(mass):
+    """A collapsed state (NaN in the tangent) ends the solve with a reason on every rank, not
+    with numpy's LinAlgError from the block eigenvalues (a crash in the stability map)."""
+    comm = PETSc.COMM_WORLD
+    chain = fixed_fixed_chain(comm, n=10)
+
+    def tangent(u, K):
+        chain.tangent(u, K)
+        K.assemble()
+        if comm.rank == comm.size - 1:  # one rank's rows only: the check must be collective
+            lo, _ = K.getOwnershipRange()
+            K.setValue(lo, lo, float("nan"), addv=PETSc.InsertMode.INSERT_VALUES)
+
+    opts = DynamicRelaxationOptions(mass=mass, mass_scale="lanczos" if mass == "block" else "bound")
+    dr = DynamicRelaxation(chain.residual, tangent, opts, comm, tangent_matrix=chain.K,
+                           **({"mass_blocks": np.arange(*chain.F.getOwnershipRange()) // 2} if mass == "block" else {}))
+    u0 = np.linspace(0.0, 1.0, chain.n)
+    u = chain.vec(u0)
+    result = dr.solve(u, chain.F.norm())
+    assert not result.converged and result.reason.startswith("diverged: tangent is not finite")
+    assert np.array_equal(gather(u), u0)
+
+
 # -- block-diagonal mass ------------------------------------------------------------------------
 
 def stiff_pairs(comm, pairs=15, k_soft=1.0, k_stiff=1000.0):

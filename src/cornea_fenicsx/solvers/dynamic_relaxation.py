@@ -237,6 +237,10 @@ class DynamicRelaxationOptions:
         raise InputError("mass_refresh", allowed)
 
 
+class NonFiniteTangent(ArithmeticError):
+    """The tangent (for the mass) holds NaN/Inf; raised collectively, ends the solve."""
+
+
 @dataclass
 class DRResult:
     """Outcome of one :meth:`DynamicRelaxation.solve`.
@@ -321,6 +325,19 @@ class DynamicRelaxation:
         self._mass_ready = False  # a complete mass from an earlier solve exists
 
     # -- mass ------------------------------------------------------------------------------
+    def _tangent_csr(self, u: PETSc.Vec):
+        """The tangent at u as local CSR arrays; NonFiniteTangent on every rank if any rank's
+        has a NaN/Inf (a collapsed element: the mass cannot be built, the solve has failed)."""
+        K = self.K
+        K.zeroEntries()
+        self.tangent(u, K)
+        K.assemble()
+        ai, aj, av = K.getValuesCSR()
+        comm = K.getComm().tompi4py()
+        if comm.allreduce(not bool(np.isfinite(av).all()), op=_mpi_lor()):
+            raise NonFiniteTangent("tangent is not finite")
+        return ai, aj, av
+
     def _assemble_mass(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """The mass at u; r = residual at u (the start of the Lanczos estimate)."""
         self._mass_ready = False
@@ -397,10 +414,7 @@ class DynamicRelaxation:
         m = self.mass
         if o.mass == "block":
             K = self.K
-            K.zeroEntries()
-            self.tangent(u, K)
-            K.assemble()
-            ai, aj, av = K.getValuesCSR()
+            ai, aj, av = self._tangent_csr(u)
             if len(ai) - 1 != m.getLocalSize() or len(self._block_ids) != m.getLocalSize():
                 raise InputError("mass_blocks", "one block id per local dof of the vectors")
             if self._blocks is None or self._blocks.n != m.getLocalSize():
@@ -425,11 +439,7 @@ class DynamicRelaxation:
             self._inv_mass.set(0.0)  # not used: M⁻¹ is applied by blocks
             return
         if o.mass == "gershgorin":
-            K = self.K
-            K.zeroEntries()
-            self.tangent(u, K)
-            K.assemble()
-            ai, _, av = K.getValuesCSR()
+            ai, _, av = self._tangent_csr(u)
             nloc = len(ai) - 1
             if nloc != m.getLocalSize():
                 raise InputError("tangent_matrix", "row layout equal to the vector layout")
@@ -511,22 +521,21 @@ class DynamicRelaxation:
             self._mass_times(x, work)
             return 0.5 * x.dot(work)
 
+        it, assemblies, resets, rnorm = 0, 0, 0, float("nan")
+        res_hist: list = []
+        ke_hist: list = []
+        om_hist: list = []
         try:
             self.residual(u, r)
-            assemblies = 0
+            rnorm = r.norm()
+            res_hist.append(rnorm)
             if not reuse:
                 self._assemble_mass(u, r)
                 assemblies = 1
-            rnorm = r.norm()
             r0 = rnorm
             r_ref = rnorm
-            res_hist = [rnorm]
-            ke_hist: list = []
-            om_hist: list = []
             omega = float("nan")
             ke = 0.0
-            resets = 0
-            it = 0
             restart = True
             reason = None
             best, best_it = rnorm, 0
@@ -628,6 +637,8 @@ class DynamicRelaxation:
                     r_ref = rnorm
                     ke = kinetic_energy(v)  # KE of v^{n−½} in the new mass (Rayleigh denominator)
 
+        except NonFiniteTangent as err:  # collective: every rank got here
+            reason = f"diverged: {err} (no mass can be built from it)"
         except BaseException:
             u_entry.copy(u)  # a callback raised: give the caller its state back
             raise
@@ -655,6 +666,11 @@ class DynamicRelaxation:
 def _mpi_max():
     from mpi4py import MPI
     return MPI.MAX
+
+
+def _mpi_lor():
+    from mpi4py import MPI
+    return MPI.LOR
 
 
 def _check_block_ids(block_ids) -> np.ndarray:
