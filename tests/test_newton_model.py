@@ -106,3 +106,26 @@ def test_gmres_gamg_gives_the_lu_answer():
     ramp([10.0], model.set_iop_mmHg, solver)  # cut-backs allowed: GAMG is weaker far from the solution
     assert solver.snes.getKSP().getType() == "gmres" and solver.snes.getKSP().getPC().getType() == "gamg"
     np.testing.assert_allclose(model.apex_displacement_mm(), lu[0], rtol=1e-8)
+
+
+def test_lagged_jacobian_gives_the_newton_answer_with_fewer_factorisations():
+    """solver.newton.jacobian_lag = 2: the same apex; more iterations, fewer Jacobians."""
+    from cornea_fenicsx.solvers.newton import NewtonOptions
+
+    counts, apex = {}, {}
+    for lag in (1, 2):
+        model = _model(8, "quarter")
+        calls = [0]
+        jacobian = model.jacobian
+
+        def counting(x, J, jacobian=jacobian, calls=calls):
+            calls[0] += 1
+            jacobian(x, J)
+
+        model.jacobian = counting
+        solver = NewtonSolver(model, NewtonOptions(jacobian_lag=lag))
+        iterations = []
+        ramp([5.0, 10.0, 15.0], model.set_iop_mmHg, solver, on_level=lambda rec: iterations.append(rec.iterations))
+        counts[lag], apex[lag] = (calls[0], sum(iterations)), model.apex_displacement_mm()
+    np.testing.assert_allclose(apex[2], apex[1], rtol=1e-9)
+    assert counts[2][0] < counts[1][0] and counts[2][1] >= counts[1][1]

@@ -22,12 +22,18 @@ OPTIONS_PREFIX = "cornea_"
 
 @dataclass(frozen=True)
 class NewtonOptions:
-    """SNES settings. Converged when ||R||_2 <= max(atol, rtol ||R_0||_2) (R_0 at the step's start)."""
+    """SNES settings. Converged when ||R||_2 <= max(atol, rtol ||R_0||_2) (R_0 at the step's start).
+
+    jacobian_lag: rebuild the Jacobian (and its LU) every this many iterations of a step
+    (PETSc -snes_lag_jacobian; every step starts with a fresh one). 1 is Newton's method;
+    2 trades quadratic convergence for fewer factorisations: on the healthy demo 44 instead of
+    35 iterations but 25 % less time (docs/performance.md)."""
 
     rtol: float = 1e-10
     atol: float = 1e-12                # N
     max_iterations: int = 25
     stagnation_window: int = 6         # diverged if ||R|| fell by < 10 % over this many iterations
+    jacobian_lag: int = 1
     linear_solver: str = "lu"
     line_search: str = "bt"
     petsc_options: dict = field(default_factory=dict)
@@ -37,7 +43,7 @@ class NewtonOptions:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0 <= v < 1:
                 raise InputError(name, f"must be a number in [0, 1) (got {v!r})")
-        for name in ("max_iterations", "stagnation_window"):
+        for name in ("max_iterations", "stagnation_window", "jacobian_lag"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise InputError(name, f"must be an integer >= 1 (got {v!r})")
@@ -51,7 +57,8 @@ class NewtonOptions:
     def to_petsc(self) -> dict:
         opts = {"snes_type": "newtonls", "snes_linesearch_type": self.line_search,
                 "snes_rtol": self.rtol, "snes_atol": self.atol, "snes_stol": 0.0,
-                "snes_max_it": self.max_iterations, "snes_divergence_tolerance": -1}
+                "snes_max_it": self.max_iterations, "snes_divergence_tolerance": -1,
+                "snes_lag_jacobian": self.jacobian_lag}
         if self.linear_solver == "lu":
             opts.update({"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"})
         else:
