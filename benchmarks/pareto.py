@@ -49,6 +49,7 @@ SCENES = {"healthy": R.ROOT / "demos" / "healthy-inflation.toml",
 DR = "solver.method=dynamic-relaxation"
 SOLVERS = {
     "newton-lu": ["solver.method=newton", "solver.newton.linear_solver=lu"],
+    "newton-lu-lag2": ["solver.method=newton", "solver.newton.linear_solver=lu", "solver.newton.jacobian_lag=2"],
     "newton-gamg": ["solver.method=newton", "solver.newton.linear_solver=gmres-gamg"],
     "dr-rayleigh": [DR, "solver.dynamic_relaxation.mass=gershgorin",
                     "solver.dynamic_relaxation.damping=rayleigh"],
@@ -82,8 +83,8 @@ DEFAULT = [
     block("healthy", [26], ["quarter"], ["newton-lu"], n_l=[1, 5]),
     # healthy: every method on every symmetry at two sizes, and at the paper's mesh
     block("healthy", [12, 20], ["full", "half", "quarter"], ALL4),
-    block("healthy", [26], ["quarter"], ALL4 + ["dr-block-lanczos"]),
-    block("healthy", [26], ["full"], ["newton-lu", "newton-gamg"]),
+    block("healthy", [26], ["quarter"], ALL4 + ["dr-block-lanczos", "newton-lu-lag2"]),
+    block("healthy", [26], ["full"], ["newton-lu", "newton-lu-lag2", "newton-gamg"]),
     block("healthy", [20], ["full", "quarter"], ["newton-lu", "dr-rayleigh"], element=["q1-sri"]),
     # healthy: two ranks
     block("healthy", [20], ["full"], ["newton-lu", "newton-gamg", "dr-rayleigh"], ranks=[2]),
@@ -234,7 +235,7 @@ def pareto_front(points):
     return front
 
 
-SOLVER_MARKERS = {"newton-lu": "o", "newton-gamg": "s", "dr-rayleigh": "D", "dr-kinetic": "^",
+SOLVER_MARKERS = {"newton-lu": "o", "newton-lu-lag2": "p", "newton-gamg": "s", "dr-rayleigh": "D", "dr-kinetic": "^",
                   "dr-block-lanczos": "v"}
 SYMMETRY_COLOURS = {"full": "tab:blue", "half": "tab:orange", "quarter": "tab:green"}
 
