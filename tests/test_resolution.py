@@ -84,14 +84,31 @@ def test_check_says_what_auto_chose(capsys):
 
 
 def test_run_reports_the_chosen_mesh(tmp_path):
-    out = tmp_path / "run"
-    argv = ["run", ECM, "-o", str(out), "--quiet", "--set", "mesh.target_error=0.01", "--set", "loading.iop_mmHg=[2.0]",
+    out = f"{MPI.COMM_WORLD.bcast(str(tmp_path), root=0)}/run"  # one directory for all ranks
+    argv = ["run", ECM, "-o", out, "--quiet", "--set", "mesh.target_error=0.01", "--set", "loading.iop_mmHg=[2.0]",
             "--set", "output.fields=false", "--set", "output.plots=false", "--set", "output.clinical=false"]
     assert main(argv) == 0
     if MPI.COMM_WORLD.rank == 0:
         import json
-        summary = json.loads((out / "summary.json").read_text())
+        with open(f"{out}/summary.json") as fh:
+            summary = json.load(fh)
         res, c = summary["mesh"]["resolution"], choose("ecm-only", "q1-sri", 0.01)
         assert (res["n_meridian"], res["n_layers"], res["requested"]) == (c.n_meridian, c.n_layers, "auto")
         quarter_nodes = (c.n_meridian // 2 + 1) ** 2 * (c.n_layers + 1)  # symmetry auto -> quarter
         assert summary["mesh"]["nodes"] == quarter_nodes and summary["mesh"]["dofs"] == 3 * quarter_nodes
+
+
+def test_unloaded_scene_fixes_the_auto_mesh(tmp_path):
+    """cornea unload on an 'auto' scene: its unloaded scene names the chosen mesh explicitly
+    (a nodes file is for one grid), and it loads."""
+    from cornea_fenicsx.grid import build_grid
+    from cornea_fenicsx.reference import write_reference_nodes
+    from cornea_fenicsx.unload import unloaded_scene
+
+    scene = load_scene(ECM)
+    mesh = scene.resolved_mesh
+    nodes = tmp_path / "nodes.npz"  # (tmp_path is per rank: every rank writes its own)
+    write_reference_nodes(nodes, build_grid(scene.geometry, mesh).nodes, mesh)
+    unloaded = unloaded_scene(scene, nodes)
+    assert unloaded.mesh.resolution == "manual" and unloaded.resolved_mesh.n_meridian == mesh.n_meridian
+    assert (unloaded.mesh.n_layers, unloaded.mesh.symmetry) == (mesh.n_layers, mesh.symmetry)

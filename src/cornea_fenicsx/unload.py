@@ -255,8 +255,11 @@ def unload(scene, comm, iop_mmHg: float | None = None, tolerance_mm: float = 1e-
 # ----------------------------------------------------------------------------- outputs
 
 def unloaded_scene(scene, nodes_path: Path):
-    """The scene on the unloaded reference: mesh.reference_nodes set (symmetry made explicit)."""
-    return scene.with_values({"mesh.symmetry": scene.resolved_mesh.symmetry,
+    """The scene on the unloaded reference: mesh.reference_nodes set (symmetry and, for
+    resolution 'auto', the mesh size made explicit: the nodes file fixes them)."""
+    mesh = scene.resolved_mesh
+    return scene.with_values({"mesh.symmetry": mesh.symmetry, "mesh.resolution": "manual",
+                              "mesh.n_meridian": mesh.n_meridian, "mesh.n_layers": mesh.n_layers,
                               "mesh.reference_nodes": str(Path(nodes_path).absolute())})
 
 
