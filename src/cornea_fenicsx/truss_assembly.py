@@ -123,7 +123,7 @@ class TrussAssembler:
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _evaluate
             stress[:nc] = self.laws.collagen.stress(lam[:nc])
             stress[nc:] = self.laws.crosslink.stress(lam[nc:])
-        d *= (stress * self._A_sorted / length)[:, None]     # T_b = P A (x_b − x_a)/l
+            d *= (stress * self._A_sorted / length)[:, None]  # T_b = P A (x_b − x_a)/l
         t_b = d.ravel()
         b_local += np.bincount(self._flat_ab, weights=np.concatenate([-t_b, t_b]),
                                minlength=len(b_local))
