@@ -485,3 +485,17 @@ def test_block_options_validation():
     with pytest.raises(InputError) as e:
         chain.solver(DynamicRelaxationOptions(mass="block"))
     assert e.value.field == "mass_blocks"
+
+
+def test_hopelessly_slow_solve_fails_early_and_restores_u():
+    """A long chain (slow lowest mode) with too small an iteration budget: the rate test ends
+    the solve at the first check instead of running out the budget."""
+    comm = PETSc.COMM_WORLD
+    chain = fixed_fixed_chain(comm, n=2000)  # ~15,000 iterations to converge
+    u = chain.vec()
+    opts = DynamicRelaxationOptions(max_iterations=5000, stagnation_iterations=5000)
+    res = chain.solver(opts).solve(u, chain.F.norm())
+    assert not res.converged and res.reason.startswith("converging too slowly"), res.reason
+    assert res.iterations == 1000 and u.norm() == 0.0
+    generous = chain.solver(DynamicRelaxationOptions(max_iterations=100000)).solve(u, chain.F.norm())
+    assert generous.converged and generous.iterations > 5000  # the prediction was right

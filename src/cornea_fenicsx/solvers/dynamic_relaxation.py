@@ -150,7 +150,11 @@ class DynamicRelaxationOptions:
     divergence_factor  diverged when ‖R‖₂ > divergence_factor · ‖R⁰‖₂, > 1.
     stagnation_iterations  stagnated when the best ‖R‖₂ has not fallen by 10 % over this many
                        iterations (e.g. past the crosslinks' force peak, where no equilibrium
-                       exists): the step fails fast and the load stepping cuts back.
+                       exists): the step fails fast and the load stepping cuts back. Every
+                       stagnation_iterations / 5 iterations (at least 1000) the rate of the
+                       best ‖R‖₂ also predicts the iterations still needed; a solve that
+                       would overrun max_iterations fails then ("converging too slowly"), not
+                       at the limit (near a limit point ω₀ → 0 and DR crawls).
     mass_scale         "bound" | "lanczos": for "gershgorin" and "block", keep the rigorous
                        mass (λ_maxΔt² ≤ 4/safety by a norm bound) or scale it down by one
                        factor c ≤ 1 so that the Lanczos estimate of λ_max(M⁻¹K) sits at the
@@ -539,6 +543,8 @@ class DynamicRelaxation:
             restart = True
             reason = None
             best, best_it = rnorm, 0
+            rate_window = max(1000, o.stagnation_iterations // 5)
+            rate_it, rate_best = 0, rnorm
             if self.monitor is not None:
                 self.monitor(it, rnorm, ke, omega)
 
@@ -561,6 +567,13 @@ class DynamicRelaxation:
                     reason = (f"stagnated: ||R|| fell by less than 10 % in "
                               f"{o.stagnation_iterations} iterations")
                     break
+                if it - rate_it >= rate_window:
+                    needed = _iterations_needed(rate_best, min(best, rnorm), it - rate_it, tol)
+                    if it + needed > o.max_iterations:
+                        reason = (f"converging too slowly: ~{needed:.3g} more iterations needed "
+                                  f"at the last {it - rate_it}'s rate (max_iterations {o.max_iterations})")
+                        break
+                    rate_it, rate_best = it, min(best, rnorm)
 
                 self._inverse_mass_times(r, acc)
                 acc.scale(-1.0)
@@ -661,6 +674,14 @@ class DynamicRelaxation:
             kinetic_resets=resets,
             mass_scale=self._scale,
         )
+
+
+def _iterations_needed(before: float, now: float, window: int, tol: float) -> float:
+    """Iterations to bring ‖R‖ from `now` to `tol` at the geometric rate seen over the last
+    `window` iterations (from `before`); 0 when it did not fall (the stagnation test's case)."""
+    if not now < before:
+        return 0.0
+    return math.log(now / tol) / (math.log(before / now) / window) if now > tol else 0.0
 
 
 def _mpi_max():
