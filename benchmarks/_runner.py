@@ -218,5 +218,15 @@ def read_notes_csv(path: Path, ints: tuple, floats: tuple) -> list[dict]:
     return rows
 
 
+def finish(rows: list[dict], csv_path: Path, png_path: Path, write_csv, print_table, plot) -> int:
+    """Write the CSV, print the table, draw the chart; exit status 1 if any run crashed or
+    timed out (a run must end by itself with exit status 0 or 3), else 0."""
+    write_csv(rows, csv_path)
+    print_table(rows)
+    plot(rows, png_path)
+    print(f"\nwrote {csv_path} and {png_path}")
+    return 0 if all(r["status"] in ("ok", "failed") for r in rows) else 1
+
+
 def progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)

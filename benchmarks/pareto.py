@@ -360,11 +360,7 @@ def main(argv=None) -> int:
                    f"{res['iterations']} it., apex {res['apex_mm']:.6f} mm"
                    + (f" -- {res['failure'] or res['stderr_tail']}" if res["status"] != "ok" else ""))
     compare(rows)
-    write_csv(rows, args.csv)
-    print_table(rows)
-    plot(rows, args.png)
-    print(f"\nwrote {args.csv} and {args.png}")
-    return 0 if all(r["status"] in ("ok", "failed") for r in rows) else 1
+    return R.finish(rows, args.csv, args.png, write_csv, print_table, plot)
 
 
 if __name__ == "__main__":

@@ -207,11 +207,7 @@ def main(argv=None) -> int:
         rows = [r for r in read_csv(args.csv) if key(r) not in new] + rows
         order = {v: i for i, v in enumerate(VARIANTS)}, {s: i for i, s in enumerate(SOLVERS)}
         rows.sort(key=lambda r: (order[0].get(r["variant"], 9), order[1].get(r["solver"], 9), r["d_max"]))
-    write_csv(rows, args.csv)
-    print_table(rows)
-    plot(rows, args.png)
-    print(f"\nwrote {args.csv} and {args.png}")
-    return 0 if all(r["status"] in ("ok", "failed") for r in rows) else 1
+    return R.finish(rows, args.csv, args.png, write_csv, print_table, plot)
 
 
 if __name__ == "__main__":
