@@ -9,6 +9,7 @@ the paper's (Table 1, Table 2) and documented in docs/scenes.md.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import typing
@@ -123,7 +124,7 @@ class Scene:
                                  "coupled model's mesh sets its f-bar, part of its physics; allowed: 'manual'")
             self.resolution_choice  # raises InputError if no mesh meets the target
 
-    @property
+    @functools.cached_property  # (frozen: computed once, then read by every resolved_mesh)
     def resolution_choice(self) -> ResolutionChoice | None:
         """The mesh picked by mesh.resolution = 'auto' (None when 'manual')."""
         if self.mesh.resolution != "auto":

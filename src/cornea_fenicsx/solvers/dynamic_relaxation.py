@@ -571,7 +571,7 @@ class DynamicRelaxation:
                     needed = _iterations_needed(rate_best, min(best, rnorm), it - rate_it, tol)
                     if it + needed > o.max_iterations:
                         reason = (f"converging too slowly: ~{needed:.3g} more iterations needed "
-                                  f"at the last {it - rate_it}'s rate (max_iterations {o.max_iterations})")
+                                  f"at the rate of the last {it - rate_it} (max_iterations {o.max_iterations})")
                         break
                     rate_it, rate_best = it, min(best, rnorm)
 
