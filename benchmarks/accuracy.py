@@ -35,17 +35,18 @@ import numpy as np
 import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py / dolfinx)
 from mpi4py import MPI
 
-from cornea_fenicsx.constituents import Materials
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, build_grid, shape_factors
-from cornea_fenicsx.materials import MooneyRivlinMatrix
-from cornea_fenicsx.mesh import create
-from cornea_fenicsx.model import CorneaModel, ModelParameters
-from cornea_fenicsx.solvers.newton import NewtonOptions, NewtonSolver
+from cornea_fenicsx.constitutive.materials import Materials
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid, shape_factors
+from cornea_fenicsx.constitutive.mooney_rivlin import MooneyRivlinMatrix
+from cornea_fenicsx.fem.mesh import create
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.fem.parameters import ModelParameters
+from cornea_fenicsx.solvers.newton_options import NewtonOptions
+from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import LoadSteppingFailure, ramp
-from cornea_fenicsx.unit_cell import equibiaxial_response
-from cornea_fenicsx.verification import (ThickSphere, linear_apex_response, observed_order,
-                                         richardson, solve_pressures, spherical_cap_model)
+from cornea_fenicsx.microstructure.unit_cell import equibiaxial_response
+from cornea_fenicsx.analysis.verification import ThickSphere, linear_apex_response, observed_order, richardson, solve_pressures, spherical_cap_model
 
 OUT = Path(__file__).resolve().parent / "out"
 R_O, T = 7.5, 2.0

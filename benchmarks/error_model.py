@@ -12,7 +12,7 @@ resolution chooser (cornea_fenicsx/resolution.py) bounds the relative error by
 (|A| N_M^-p + |B| N_L^-q) / |u*| plus the fit's largest relative residual, the larger of the
 two levels, and only picks meshes at least as fine as the fitted ones.
 Writes benchmarks/out/error_model_runs.csv and the fit to
-src/cornea_fenicsx/data/error_model.json (shipped with the package; re-run this script and
+src/cornea_fenicsx/analysis/error_model.json (shipped with the package; re-run this script and
 commit the file when a model or element changes).
 
     .venv/bin/python benchmarks/error_model.py [--quick] [--fit-only]
@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _runner import ROOT, progress, run_cornea, warm_meshes  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "out"
-MODEL_FILE = ROOT / "src" / "cornea_fenicsx" / "data" / "error_model.json"
+MODEL_FILE = ROOT / "src" / "cornea_fenicsx" / "analysis" / "error_model.json"
 LEVELS = (15.0, 30.0)
 FIT_MIN_N_MERIDIAN, FIT_MIN_N_LAYERS = 16, 3
 COMMON = ['mesh.symmetry="quarter"', "loading.iop_mmHg=[5.0, 10.0, 15.0, 20.0, 25.0, 30.0]"]

@@ -38,8 +38,8 @@ import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py / dolfinx)
 from mpi4py import MPI
 
 from cornea_fenicsx.errors import SolverFailure
-from cornea_fenicsx.job import build_model, make_solver
-from cornea_fenicsx.scene import load_scene
+from cornea_fenicsx.workflows.factories import build_model, make_solver
+from cornea_fenicsx.workflows.scene_io import load_scene
 from cornea_fenicsx.solvers.stepping import LoadSteppingFailure, ramp
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,7 +5,7 @@ For each mesh (N_M, N_L), on the same model and state, the median of a few repea
   residual   TrussAssembler.add_residual into the local (ghosted) vector array
   tangent    TrussAssembler.add_tangent into the assembled Jacobian (kernel + COO setValues +
              axpy), split into its stages where the assembler exposes them
-  ecm        dolfinx.fem.petsc.assemble_matrix(J, model.a, bcs) + J.assemble()
+  ecm        dolfinx.fem.petsc.assemble_matrix(J, model.forms.jacobian, bcs) + J.assemble()
              (the UFL ECM + follower-pressure Jacobian; J.zeroEntries() is not timed)
 
 Target (issue): the truss tangent takes at most half the ECM assembly time at N_M=52, N_L=5.
@@ -30,10 +30,11 @@ import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py / dolfinx)
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters
-from cornea_fenicsx.mesh import create
-from cornea_fenicsx.model import CorneaModel, ModelParameters
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters
+from cornea_fenicsx.fem.mesh import create
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.fem.parameters import ModelParameters
 
 FULL = [(26, 3), (26, 5), (52, 3), (52, 5), (104, 3), (104, 5)]
 QUICK = [(26, 3), (52, 5)]
@@ -67,7 +68,7 @@ def timed(fn, repeats: int, setup=None) -> float:
 
 def state(model, amplitude=1e-3):
     """A small smooth displacement (deterministic in X), so every truss is off λ = 1."""
-    X = model.cmesh.grid.nodes[model.grid_node_of_dof()]
+    X = model.cmesh.grid.nodes[model.dofmap.node_of_dof]
     x, y, z = X.T
     U = amplitude * np.column_stack([np.sin(0.7 * y + 1.3 * z), np.cos(0.5 * x - 0.9 * z),
                                      np.sin(0.3 * x + 0.8 * y + 2.0 * z)])
@@ -91,7 +92,7 @@ def bench_one(n_m: int, n_l: int, repeats: int) -> dict:
     b = model.create_vector()
 
     def ecm():
-        fp.assemble_matrix(J, model.a, bcs=model.bcs, diag=1.0)
+        fp.assemble_matrix(J, model.forms.jacobian, bcs=model.bcs, diag=1.0)
         J.assemble()
 
     row = {"n_meridian": n_m, "n_layers": n_l, "ranks": COMM.size,

@@ -27,10 +27,11 @@ from pathlib import Path
 import numpy as np
 
 import cornea_fenicsx  # noqa: F401
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, build_grid
-from cornea_fenicsx.mesh import create, mesh_report
-from cornea_fenicsx.model import CorneaModel, ModelParameters
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid
+from cornea_fenicsx.fem.mesh import create, mesh_report
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.fem.parameters import ModelParameters
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
 

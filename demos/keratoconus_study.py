@@ -23,9 +23,10 @@ import numpy as np
 import cornea_fenicsx  # noqa: F401
 from mpi4py import MPI
 
-from cornea_fenicsx import output as out
-from cornea_fenicsx.job import Job
-from cornea_fenicsx.scene import load_scene
+from cornea_fenicsx.results import files as out
+from cornea_fenicsx.results.plots import save_figure
+from cornea_fenicsx.workflows.run import Job
+from cornea_fenicsx.workflows.scene_io import load_scene
 
 HERE = Path(__file__).resolve().parent
 CASES = {"CM healthy": "healthy-inflation.toml", "CM keratoconus": "keratoconus.toml",
@@ -79,7 +80,7 @@ def plot_profiles(path, pairs, title):
     ax.set_aspect("equal")
     ax.legend(loc="lower center")
     ax.set_title(title)
-    out._save_figure(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -103,7 +104,7 @@ def main(argv=None):
     ax.set_ylabel("IOP (mmHg)")
     ax.legend()
     ax.grid(alpha=0.3)
-    out._save_figure(fig, args.out / "fig6_iop_apex.png")
+    save_figure(fig, args.out / "fig6_iop_apex.png")
     plt.close(fig)
     plot_profiles(args.out / "fig7_cm_profiles.png", [(k, runs[k]) for k in ("CM healthy", "CM keratoconus")], "CM: healthy vs keratoconus, 15 mmHg")
     plot_profiles(args.out / "fig8_vb_profiles.png", [(k, runs[k]) for k in ("VB healthy", "VB keratoconus")], "VB: healthy vs keratoconus, 15 mmHg")
@@ -125,7 +126,7 @@ def main(argv=None):
     ax.set_ylabel("thickness (µm)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    out._save_figure(fig, args.out / "thickness_si.png")
+    save_figure(fig, args.out / "thickness_si.png")
     plt.close(fig)
     ratio = rows["CM keratoconus"]["apex_mm_15"] / rows["VB keratoconus"]["apex_mm_15"]
     result = {"cases": rows, "cm_over_vb_keratoconus_15mmHg": ratio,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cornea_fenicsx.unit_cell import equibiaxial_response
+from cornea_fenicsx.microstructure.unit_cell import equibiaxial_response
 
 ROOT = Path(__file__).resolve().parents[1]
 SHAPES = (0.5, 1.0, 2.0)

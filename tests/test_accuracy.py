@@ -9,19 +9,18 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.constituents import Materials
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, build_grid, shape_factors
-from cornea_fenicsx.materials import MooneyRivlinMatrix
-from cornea_fenicsx.mesh import create
-from cornea_fenicsx.model import LIMBUS_KINDS, CorneaModel, ModelParameters
-from cornea_fenicsx.scene import LoadingParameters
+from cornea_fenicsx.constitutive.materials import Materials
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid, shape_factors
+from cornea_fenicsx.constitutive.mooney_rivlin import MooneyRivlinMatrix
+from cornea_fenicsx.fem.mesh import create
+from cornea_fenicsx.fem.parameters import LIMBUS_KINDS, ModelParameters
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.workflows.scene import LoadingParameters
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
-from cornea_fenicsx.unit_cell import equibiaxial_response, make_unit_cell
-from cornea_fenicsx.verification import (ThickSphere, linear_apex_response, observed_order,
-                                         richardson, solve_pressures, spherical_cap_geometry,
-                                         spherical_cap_model)
+from cornea_fenicsx.microstructure.unit_cell import equibiaxial_response, make_unit_cell
+from cornea_fenicsx.analysis.verification import ThickSphere, linear_apex_response, observed_order, richardson, solve_pressures, spherical_cap_geometry, spherical_cap_model
 
 R_O, T = 7.5, 2.0                      # the verification shell: R_o = 7.5 mm, R_i = 5.5 mm
 MU, K = 0.05, 5.0                      # K / mu = 100, mu2 = 0 (elliptic; see verification.py)
@@ -142,8 +141,8 @@ def test_unit_cell_softens_as_f_decreases(stretch):
 
 def test_unit_cell_force_is_the_energy_derivative():
     """Thickness held: dE/dlambda = 2 F_x L_IP (the x and y facets carry equal forces)."""
-    from cornea_fenicsx.truss import truss_energy
-    from cornea_fenicsx.verification import mr_energy
+    from cornea_fenicsx.microstructure.truss import truss_energy
+    from cornea_fenicsx.constitutive.mooney_rivlin import mr_energy
 
     mats = Materials()
     cell = make_unit_cell(0.5)

@@ -4,8 +4,8 @@ are fitted back within the reported confidence intervals."""
 import numpy as np
 from mpi4py import MPI
 
-from cornea_fenicsx.calibration import CurveData, CurveModel, calibrate
-from cornea_fenicsx.scene import load_scene
+from cornea_fenicsx.workflows.calibration import CurveData, CurveModel, calibrate
+from cornea_fenicsx.workflows.scene_io import load_scene
 
 OVERRIDES = ["mesh.n_meridian=8", "mesh.symmetry=\"full\"", "loading.iop_mmHg=[5.0, 10.0, 15.0, 20.0, 25.0, 30.0]"]
 

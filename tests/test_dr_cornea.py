@@ -22,13 +22,15 @@ from mpi4py import MPI
 import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py)
 from petsc4py import PETSc
 
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters
-from cornea_fenicsx.mesh import create
-from cornea_fenicsx.model import CorneaModel, ModelParameters
-from cornea_fenicsx.solvers.dynamic_relaxation import DynamicRelaxationOptions
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters
+from cornea_fenicsx.fem.mesh import create
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.solvers.dynamic_relaxation.cfl import cfl_mass_vector
+from cornea_fenicsx.fem.parameters import ModelParameters
+from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from cornea_fenicsx.solvers.newton import NewtonSolver
-from cornea_fenicsx.solvers.relaxation import RelaxationStepSolver
+from cornea_fenicsx.solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
 from cornea_fenicsx.solvers.stepping import LinearPredictor, ramp
 
 LEVELS = [3.0 * (k + 1) for k in range(10)]  # the scene's 10 levels to 30 mmHg
@@ -127,7 +129,7 @@ def _cfl_lambda_max(n_m, kind="coupled"):
     K = model.create_matrix()
     x = model.create_vector()
     model.jacobian(x, K)  # at u = 0
-    m = model.cfl_mass_vector(1.0, "paper")
+    m = cfl_mass_vector(model, 1.0, "paper")
     free = np.ones(x.getLocalSize(), dtype=bool)
     free[model.bc_dofs[model.bc_dofs < len(free)]] = False
     return _power_lambda_max(K, m, free)
@@ -168,7 +170,7 @@ def test_cfl_mass_converges_on_a_coarse_mesh():
     K = model.create_matrix()
     x = model.create_vector()
     model.jacobian(x, K)
-    m = model.cfl_mass_vector(1.0, "paper").getArray()
+    m = cfl_mass_vector(model, 1.0, "paper").getArray()
     ai, aj, av = K.getValuesCSR()
     dense = np.zeros((len(ai) - 1, len(ai) - 1))
     dense[np.repeat(np.arange(len(ai) - 1), np.diff(ai)), aj] = av
@@ -222,14 +224,11 @@ def test_dr_serial_equals_parallel(mass):
 
 # -- the load-step predictor -------------------------------------------------------------------------
 
-class _Pressure:
-    def __init__(self):
-        self.value = 0.0
-
-
 class _FakeModel:
+    """The one part of the solver protocol the predictor reads: the load parameter."""
+
     def __init__(self):
-        self.pressure = _Pressure()
+        self.load_parameter = 0.0
 
 
 def test_linear_predictor_extrapolates_the_load_path():
@@ -240,22 +239,22 @@ def test_linear_predictor_extrapolates_the_load_path():
     x.set(0.0)
 
     def converge(p):  # a linear "solution" u(p) = p * direction
-        model.pressure.value = p
+        model.load_parameter = p
         x.setArray(p * direction)
         pred.accept(x)
 
-    model.pressure.value = 2.0
+    model.load_parameter = 2.0
     assert not pred.predict(x)  # the first step: only the unloaded state u = 0 at p = 0
     converge(2.0)
-    model.pressure.value = 5.0
+    model.load_parameter = 5.0
     assert pred.predict(x)  # from (0, 0) and (2, u(2))
     np.testing.assert_allclose(x.getArray(), 5.0 * direction, rtol=1e-14)
     converge(5.0)
-    model.pressure.value = 5.5
+    model.load_parameter = 5.5
     assert pred.predict(x)  # a cut-back (smaller) increment
     np.testing.assert_allclose(x.getArray(), 5.5 * direction, rtol=1e-14)
     x.setArray(5.0 * direction)  # the step failed: the adapter restored u_n
-    model.pressure.value = 6.0
+    model.load_parameter = 6.0
     assert pred.predict(x)
     np.testing.assert_allclose(x.getArray(), 6.0 * direction, rtol=1e-14)
     # a state that is not the last converged one (set by the caller) resets the history

@@ -16,11 +16,8 @@ import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py)
 from petsc4py import PETSc
 
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.solvers.dynamic_relaxation import (
-    DRResult,
-    DynamicRelaxation,
-    DynamicRelaxationOptions,
-)
+from cornea_fenicsx.solvers.dynamic_relaxation.solver import DRResult, DynamicRelaxation
+from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 
 
 class Springs:

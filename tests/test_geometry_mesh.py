@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, build_grid, corner_scaled_jacobians
-from cornea_fenicsx.mesh import mesh_report
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid, corner_scaled_jacobians
+from cornea_fenicsx.fem.mesh import mesh_report
 
 GEO = CorneaGeometry()
 

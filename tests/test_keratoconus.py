@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.damage import DamageParameters
+from cornea_fenicsx.constitutive.damage import DamageParameters
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.job import build_model, make_solver
-from cornea_fenicsx.scene import load_scene
+from cornea_fenicsx.workflows.factories import build_model, make_solver
+from cornea_fenicsx.workflows.scene_io import load_scene
 from cornea_fenicsx.solvers.stepping import ramp
 
 SMALL = ["mesh.n_meridian=10", "loading.iop_mmHg=[5.0, 10.0]", "mesh.symmetry=\"auto\""]
@@ -63,7 +63,7 @@ def test_vb_keratoconus_reaches_15_and_is_stiffer_than_cm():
 
 
 def test_keratoconus_cone_and_thinnest_point_lie_at_the_damage():
-    from cornea_fenicsx.clinical import clinical_report
+    from cornea_fenicsx.analysis.clinical import clinical_report
 
     scene = load_scene("demos/keratoconus.toml", ["mesh.n_meridian=16", "loading.iop_mmHg=[7.5, 15.0]",
                                                    "mesh.symmetry=\"auto\""])

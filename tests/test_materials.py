@@ -10,12 +10,10 @@ import ufl
 from mpi4py import MPI
 
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.materials import (
-    Collagen,
-    Crosslink,
-    MooneyRivlinMatrix,
-    paper_printed_crosslink_stiffness,
-)
+from cornea_fenicsx.constitutive.collagen import Collagen
+from cornea_fenicsx.constitutive.crosslink import Crosslink, paper_printed_crosslink_stiffness
+from cornea_fenicsx.constitutive.mooney_rivlin import MooneyRivlinMatrix
+from cornea_fenicsx.fem import ecm
 
 
 def d_central(f, lam, h):
@@ -162,9 +160,9 @@ def cube():
     dx = ufl.dx(domain=mesh, metadata={"quadrature_degree": 1})
     m = MooneyRivlinMatrix()
     forms = {
-        "total": dolfinx.fem.form(m.strain_energy(F, s) * dx),
-        "vol": dolfinx.fem.form(m.volumetric_energy(ufl.det(F)) * dx),
-        "iso": dolfinx.fem.form(m.isochoric_energy(F, s) * dx),
+        "total": dolfinx.fem.form(ecm.strain_energy(m, F, s) * dx),
+        "vol": dolfinx.fem.form(ecm.volumetric_energy(m, ufl.det(F)) * dx),
+        "iso": dolfinx.fem.form(ecm.isochoric_energy(m, F, s) * dx),
     }
     return m, F, s, forms
 
@@ -226,8 +224,8 @@ def test_matrix_closed_form_stresses_are_the_energy_derivatives(cube):
     mesh = F.ufl_domain()
     E = dolfinx.fem.Constant(mesh, np.zeros((3, 3)))
     dx = ufl.dx(domain=mesh, metadata={"quadrature_degree": 1})
-    iso = dolfinx.fem.form(ufl.inner(m.isochoric_stress(F, s), E) * dx)
-    vol = dolfinx.fem.form(ufl.inner(m.volumetric_stress(F), E) * dx)
+    iso = dolfinx.fem.form(ufl.inner(ecm.isochoric_stress(m, F, s), E) * dx)
+    vol = dolfinx.fem.form(ufl.inner(ecm.volumetric_stress(m, F), E) * dx)
     rng = np.random.default_rng(11)
     h = 1e-30
     for _ in range(5):

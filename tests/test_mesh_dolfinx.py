@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters
-from cornea_fenicsx.mesh import FACET_TAGS, create
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters
+from cornea_fenicsx.fem.mesh import FACET_TAGS, create
 
 
 def _owned_count(tags, index_map, value):

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters
-from cornea_fenicsx.mesh import FACET_TAGS, create
-from cornea_fenicsx.model import CorneaModel, ModelParameters
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters
+from cornea_fenicsx.fem.mesh import FACET_TAGS, create
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.fem.parameters import ModelParameters
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
 
@@ -23,7 +24,7 @@ def _field(X, amplitude):
 
 
 def _smooth_field(model, amplitude):
-    X = model.cmesh.grid.nodes[model.grid_node_of_dof()]
+    X = model.cmesh.grid.nodes[model.dofmap.node_of_dof]
     model.u.x.array[:] = _field(X, amplitude).ravel()
 
 
@@ -34,7 +35,7 @@ def test_follower_pressure_equals_p_times_deformed_area_vector():
     model = _model()
     _smooth_field(model, 0.05)
     model.set_iop_mmHg(30)
-    b = fp.assemble_vector(model.L_pressure)
+    b = fp.assemble_vector(model.forms.pressure_load)
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     n_owned = model.V.dofmap.index_map.size_local
     total = model.cmesh.comm.allreduce(b.array.reshape(-1, 3)[:n_owned].sum(axis=0))
@@ -97,7 +98,7 @@ def test_failed_step_restores_the_last_converged_state():
 
 
 def test_gmres_gamg_gives_the_lu_answer():
-    from cornea_fenicsx.solvers.newton import NewtonOptions
+    from cornea_fenicsx.solvers.newton_options import NewtonOptions
 
     model = _model(8, "quarter")
     lu = _apex_curve(model, levels=(10.0,))
@@ -110,7 +111,7 @@ def test_gmres_gamg_gives_the_lu_answer():
 
 def test_lagged_jacobian_gives_the_newton_answer_with_fewer_factorisations():
     """solver.newton.jacobian_lag = 2: the same apex; more iterations, fewer Jacobians."""
-    from cornea_fenicsx.solvers.newton import NewtonOptions
+    from cornea_fenicsx.solvers.newton_options import NewtonOptions
 
     counts, apex = {}, {}
     for lag in (1, 2):

@@ -3,11 +3,13 @@
 import numpy as np
 import pytest
 
-from cornea_fenicsx import optics
+from cornea_fenicsx.analysis import optics
+from cornea_fenicsx.results.plots import plot_power_map
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, build_grid
-from cornea_fenicsx.pachymetry import plot_thickness_map, thickness_map
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid
+from cornea_fenicsx.results.plots import plot_thickness_map
+from cornea_fenicsx.analysis.pachymetry import thickness_map
 
 GEO = CorneaGeometry()
 GRID = build_grid(GEO, MeshParameters(26, 3))
@@ -98,7 +100,7 @@ def test_power_map_png(tmp_path):
     m = optics.power_map(surface, "tangential", diameter_mm=8.0, n_samples=81)
     path = tmp_path / "tangential.png"
     k = optics.kmax(surface)
-    optics.plot_power_map(path, m, "tangential power", marker=(k.x_mm, k.y_mm))
+    plot_power_map(path, m, "tangential power", marker=(k.x_mm, k.y_mm))
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(tmp_path.glob(".*.tmp"))
 

@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters
-from cornea_fenicsx.materials import MooneyRivlinMatrix
-from cornea_fenicsx.mesh import create
-from cornea_fenicsx.model import CorneaModel, ModelParameters
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters
+from cornea_fenicsx.constitutive.mooney_rivlin import MooneyRivlinMatrix
+from cornea_fenicsx.fem.mesh import create
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.fem import ecm
+from cornea_fenicsx.fem.parameters import ModelParameters
 
 
 def analytic_piola(F, mat: MooneyRivlinMatrix):
@@ -53,14 +55,14 @@ def test_homogeneous_deformation_patch(seed):
     model = CorneaModel(cm, params=ModelParameters(kind="ecm-only"))
     rng = np.random.default_rng(seed)
     F = np.eye(3) + 0.05 * rng.standard_normal((3, 3))
-    X = cm.grid.nodes[model.grid_node_of_dof()]
+    X = cm.grid.nodes[model.dofmap.node_of_dof]
     model.u.x.array[:] = (X @ (F - np.eye(3)).T).ravel()
     # interior nodal forces vanish (Q1 with 2x2x2 Gauss passes the patch test exactly)
-    b = fp.assemble_vector(model.L)
+    b = fp.assemble_vector(model.forms.residual)
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     n_owned = model.V.dofmap.index_map.size_local
     forces = b.array.reshape(-1, 3)[:n_owned]
-    ijs = cm.grid.node_ijs[model.grid_node_of_dof()[:n_owned]]
+    ijs = cm.grid.node_ijs[model.dofmap.node_of_dof[:n_owned]]
     n, nl = 6, 3
     interior = (ijs[:, 2] > 0) & (ijs[:, 2] < nl) & (ijs[:, 0] > 0) & (ijs[:, 0] < n) & (ijs[:, 1] > 0) & (ijs[:, 1] < n)
     scale = MPI.COMM_WORLD.allreduce(np.abs(forces).max(), op=MPI.MAX)
@@ -69,7 +71,7 @@ def test_homogeneous_deformation_patch(seed):
     assert worst < 1e-11 * scale
     # the stress in every quadrature point is the analytic one: compare its volume average
     Fu = ufl.variable(ufl.Identity(3) + ufl.grad(model.u))
-    P = ufl.diff(model.materials.matrix.strain_energy(Fu), Fu)
+    P = ufl.diff(ecm.strain_energy(model.materials.matrix, Fu), Fu)
     dx = ufl.dx(domain=cm.mesh, metadata={"quadrature_degree": 2})
     vol = MPI.COMM_WORLD.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(1.0 * dx)))
     Pavg = np.array([[MPI.COMM_WORLD.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(P[i, j] * dx)))

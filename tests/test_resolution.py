@@ -8,9 +8,9 @@ from mpi4py import MPI
 
 from cornea_fenicsx.cli import main
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.job import build_model, make_solver
-from cornea_fenicsx.resolution import MAX_N_LAYERS, MAX_N_MERIDIAN, choose, error_models, node_count
-from cornea_fenicsx.scene import load_scene, scene_to_toml
+from cornea_fenicsx.workflows.factories import build_model, make_solver
+from cornea_fenicsx.analysis.resolution import MAX_N_LAYERS, MAX_N_MERIDIAN, choose, error_models, node_count
+from cornea_fenicsx.workflows.scene_io import load_scene, scene_to_toml
 from cornea_fenicsx.solvers.stepping import ramp
 
 ECM = "demos/ecm-only.toml"  # resolution auto, target 0.5 %
@@ -101,9 +101,9 @@ def test_run_reports_the_chosen_mesh(tmp_path):
 def test_unloaded_scene_fixes_the_auto_mesh(tmp_path):
     """cornea unload on an 'auto' scene: its unloaded scene names the chosen mesh explicitly
     (a nodes file is for one grid), and it loads."""
-    from cornea_fenicsx.grid import build_grid
-    from cornea_fenicsx.reference import write_reference_nodes
-    from cornea_fenicsx.unload import unloaded_scene
+    from cornea_fenicsx.geometry.grid import build_grid
+    from cornea_fenicsx.results.files import write_reference_nodes
+    from cornea_fenicsx.workflows.unload_outputs import unloaded_scene
 
     scene = load_scene(ECM)
     mesh = scene.resolved_mesh

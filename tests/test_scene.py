@@ -3,7 +3,9 @@
 import pytest
 
 from cornea_fenicsx.cli import main
-from cornea_fenicsx.scene import Scene, build, load_scene, scene_to_toml
+from cornea_fenicsx.workflows.scene import Scene
+from cornea_fenicsx.workflows.schema import build
+from cornea_fenicsx.workflows.scene_io import load_scene, scene_to_toml
 import tomllib
 
 DEMO = "demos/healthy-inflation.toml"

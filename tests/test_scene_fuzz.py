@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cornea_fenicsx.cli import main
-from cornea_fenicsx.scene import Scene
+from cornea_fenicsx.workflows.scene import Scene
 
 
 def _leaf_fields(cls, prefix=""):

@@ -6,11 +6,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cornea_fenicsx import topography
+from cornea_fenicsx.geometry import topography
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.geometry import Biconic, CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, build_grid, corner_scaled_jacobians
-from cornea_fenicsx.mesh import cache_key
+from cornea_fenicsx.geometry.biconic import Biconic, CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid, corner_scaled_jacobians
+from cornea_fenicsx.fem.mesh import cache_key
 
 ANTERIOR, POSTERIOR, THICKNESS = Biconic(7.8, 7.6, 0.8), Biconic(6.6, 6.3, 0.9), 0.55
 R_DATA, R_POSTERIOR = 5.3, 4.5  # posterior measured over a smaller zone, blank outside

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from cornea_fenicsx.materials import Collagen, Crosslink
-from cornea_fenicsx.truss import truss_energy, truss_forces_and_tangents, truss_state
+from cornea_fenicsx.constitutive.collagen import Collagen
+from cornea_fenicsx.constitutive.crosslink import Crosslink
+from cornea_fenicsx.microstructure.truss import truss_energy, truss_forces_and_tangents, truss_state
 
 LAWS = {
     # collagen stretches stay within ±5 %: with k2 = 4000 the law is already exp(10) stiff there

@@ -14,13 +14,14 @@ from mpi4py import MPI
 import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py)
 from petsc4py import PETSc
 
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters
-from cornea_fenicsx.mesh import create
-from cornea_fenicsx.microstructure import COLLAGEN
-from cornea_fenicsx.model import CorneaModel, ModelParameters
-from cornea_fenicsx.truss import truss_energy, truss_forces_and_tangents
-from cornea_fenicsx.truss_assembly import TrussAssembler
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters
+from cornea_fenicsx.fem.mesh import create
+from cornea_fenicsx.microstructure.trusswork import COLLAGEN
+from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.fem.parameters import ModelParameters
+from cornea_fenicsx.microstructure.truss import truss_energy, truss_forces_and_tangents
+from cornea_fenicsx.fem.truss_assembly import TrussAssembler
 
 N_M, N_L = 6, 3
 COMM = MPI.COMM_WORLD
@@ -61,7 +62,7 @@ def smooth_field(grid, amp, phase=0.0, satisfy_bcs=False):
 
 def local_array(model, U):
     """The ghosted local dof array (owned + ghosts) of the grid field U."""
-    return np.ascontiguousarray(U[model.grid_node_of_dof()].ravel())
+    return np.ascontiguousarray(U[model.dofmap.node_of_dof].ravel())
 
 
 def petsc_vector(model, U):
@@ -72,7 +73,7 @@ def petsc_vector(model, U):
 
 
 def owned_grid_nodes(model):
-    return model.grid_node_of_dof()[: model.V.dofmap.index_map.size_local]
+    return model.dofmap.node_of_dof[: model.V.dofmap.index_map.size_local]
 
 
 def truss_residual(model, assembler, U):
@@ -115,7 +116,7 @@ def q1_zero_matrix(model):
     import dolfinx.fem.petsc as fp
 
     J = model.create_matrix()
-    fp.assemble_matrix(J, model.a)
+    fp.assemble_matrix(J, model.forms.jacobian)
     J.assemble()
     J.zeroEntries()
     return J
@@ -123,7 +124,7 @@ def q1_zero_matrix(model):
 
 def fresh_assembler(model):
     """A truss assembler of its own, so the model's cached COO layout stays untouched."""
-    return TrussAssembler(model.cmesh, model.V, model.trusswork, model.trusses.laws)
+    return TrussAssembler(model.cmesh, model.V, model.dofmap, model.trusswork, model.trusses.laws)
 
 
 # -- ownership ---------------------------------------------------------------------------------
@@ -135,7 +136,7 @@ def test_each_truss_evaluated_exactly_once(model):
     everything = np.sort(np.concatenate(COMM.allgather(mine)))
     np.testing.assert_array_equal(everything, np.arange(total))
     # the local dofs of each truss end hold that truss's reference nodes
-    g = model.grid_node_of_dof()
+    g = model.dofmap.node_of_dof
     np.testing.assert_array_equal(g[model.trusses.dofs], model.trusswork.nodes[mine])
 
 

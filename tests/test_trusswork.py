@@ -4,17 +4,12 @@ rule, and the truss forces of unit cells under homogeneous equibiaxial stretch. 
 import numpy as np
 import pytest
 
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, StructuredGrid, build_grid
-from cornea_fenicsx.materials import Collagen, Crosslink
-from cornea_fenicsx.microstructure import (
-    CELL_PAIRS,
-    COLLAGEN,
-    CROSSLINK,
-    _cell_truss_kinds,
-    build_trusswork,
-)
-from cornea_fenicsx.truss import truss_forces_and_tangents
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, StructuredGrid, build_grid
+from cornea_fenicsx.constitutive.collagen import Collagen
+from cornea_fenicsx.constitutive.crosslink import Crosslink
+from cornea_fenicsx.microstructure.trusswork import CELL_PAIRS, COLLAGEN, CROSSLINK, cell_truss_kinds, build_trusswork
+from cornea_fenicsx.microstructure.truss import truss_forces_and_tangents
 
 
 def _grid(n_m, n_l, symmetry="full"):
@@ -170,7 +165,7 @@ def _box_stack(a, h, n_l):
 def test_cell_kinds_odd_and_even():
     """Odd cell: bottom i-edges collagen, top j-edges collagen; even cell: mirrored."""
     grid = _box_stack(1.0, 0.2, 3)
-    kinds = _cell_truss_kinds(grid)
+    kinds = cell_truss_kinds(grid)
     C, X = COLLAGEN, CROSSLINK
     # CELL_PAIRS order: EDGES_I (bottom, bottom, top, top), EDGES_J (same), 4 face diag, 4 body
     odd = [C, C, X, X, X, X, C, C] + [X] * 8

@@ -9,14 +9,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cornea_fenicsx import reference
+from cornea_fenicsx.geometry.elevation_map import TopographyParameters
+from cornea_fenicsx.inputs import file_sha256
+from cornea_fenicsx.results.files import write_reference_nodes
 from cornea_fenicsx.cli import main
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.geometry import CorneaGeometry
-from cornea_fenicsx.grid import MeshParameters, build_grid
-from cornea_fenicsx.mesh import cache_key
-from cornea_fenicsx.scene import Scene, build, load_scene, scene_to_toml
-from cornea_fenicsx.unload import unload
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid
+from cornea_fenicsx.geometry.reference_nodes import reference_grid
+from cornea_fenicsx.fem.mesh import cache_key
+from cornea_fenicsx.workflows.scene import Scene
+from cornea_fenicsx.workflows.schema import build
+from cornea_fenicsx.workflows.scene_io import load_scene, scene_to_toml
+from cornea_fenicsx.workflows.unload import unload
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"mesh": {"n_meridian": 8, "n_layers": 3, "symmetry": "quarter"},
@@ -40,7 +45,7 @@ def small_scene(**sections) -> Scene:
 
 def forward(scene, comm):
     """(reference nodes, displacement) at the scene's last level, grid order, every rank."""
-    from cornea_fenicsx.job import build_model, make_solver
+    from cornea_fenicsx.workflows.factories import build_model, make_solver
     from cornea_fenicsx.solvers.stepping import ramp
 
     model = build_model(scene, comm)
@@ -50,7 +55,7 @@ def forward(scene, comm):
 
 def write_nodes(path, nodes, params, comm, **kw):
     if comm.rank == 0:
-        reference.write_reference_nodes(path, nodes, params, **kw)
+        write_reference_nodes(path, nodes, params, **kw)
     comm.barrier()
     return path
 
@@ -133,24 +138,24 @@ def test_invalid_reference_nodes_exit_2_naming_the_key(tmp_path, comm, capsys, c
     params = MeshParameters(8, 3, "quarter")
     sets = []
     if case == "shape":
-        reference.write_reference_nodes(path, _grid_nodes(MeshParameters(6, 3, "quarter")), params)
+        write_reference_nodes(path, _grid_nodes(MeshParameters(6, 3, "quarter")), params)
     elif case == "nan":
         nodes[7, 1] = np.nan
-        reference.write_reference_nodes(path, nodes, params)
+        write_reference_nodes(path, nodes, params)
     elif case == "not-npz":
         path.write_text("x,y,z\n")
     elif case == "no-array":
         np.savez(path, coordinates=nodes)
     elif case == "plane":
         nodes[0, 0] = 1e-3  # node (4, 4, 0) lies on x = 0
-        reference.write_reference_nodes(path, nodes, params)
+        write_reference_nodes(path, nodes, params)
     elif case == "tangled":
         nodes[:, 2] *= -1.0
-        reference.write_reference_nodes(path, nodes, params)
+        write_reference_nodes(path, nodes, params)
     elif case == "meta":
         np.savez(path, nodes=nodes, n_layers=np.array(5))
     elif case == "auto":
-        reference.write_reference_nodes(path, nodes, params)
+        write_reference_nodes(path, nodes, params)
         sets = ["--set", "mesh.symmetry=auto"]
     scene = tmp_path / "s.toml"
     scene.write_text(scene_to_toml(small_scene()))
@@ -165,13 +170,13 @@ def test_reference_nodes_relative_to_the_scene_and_keyed_by_content(tmp_path, co
     nodes = _grid_nodes()
     nodes[:, 2] += 0.01 * (nodes[:, 0] ** 2 + nodes[:, 1] ** 2 < 4)  # a bump (limbus untouched)
     (tmp_path / "a").mkdir()
-    reference.write_reference_nodes(tmp_path / "a" / "n.npz", nodes, params)
+    write_reference_nodes(tmp_path / "a" / "n.npz", nodes, params)
     scene_file = tmp_path / "a" / "s.toml"
     scene_file.write_text('[mesh]\nn_meridian = 8\nn_layers = 3\nsymmetry = "quarter"\n'
                           'reference_nodes = "n.npz"\n')
     scene = load_scene(scene_file)
     assert scene.mesh.reference_nodes == str(tmp_path / "a" / "n.npz")
-    np.testing.assert_array_equal(build_grid(scene.geometry, scene.mesh).nodes, nodes)
+    np.testing.assert_array_equal(reference_grid(scene.geometry, scene.mesh).nodes, nodes)
     # the written scene (absolute path) reproduces it
     assert load_scene_text(tmp_path, scene_to_toml(scene)) == scene
     # same content elsewhere: same mesh; other content: another mesh; none: the biconic's key
@@ -180,7 +185,7 @@ def test_reference_nodes_relative_to_the_scene_and_keyed_by_content(tmp_path, co
     other = MeshParameters(8, 3, "quarter", str(tmp_path / "copy.npz"))
     assert cache_key(scene.geometry, other) == key
     nodes[:, 2] += 1e-6 * (nodes[:, 0] ** 2 + nodes[:, 1] ** 2 < 4)
-    reference.write_reference_nodes(tmp_path / "copy.npz", nodes, params)
+    write_reference_nodes(tmp_path / "copy.npz", nodes, params)
     assert cache_key(scene.geometry, MeshParameters(8, 3, "quarter", str(tmp_path / "copy.npz"))) != key
     assert cache_key(scene.geometry, params) != key
 
@@ -208,7 +213,7 @@ def elevation_csv(path, geometry=CorneaGeometry(), tilt=0.0):
 
 
 def test_elevation_map_of_a_biconic_gives_the_biconic_answer(comm, shared_dir):
-    from cornea_fenicsx.job import Job
+    from cornea_fenicsx.workflows.run import Job
 
     if comm.rank == 0:
         elevation_csv(shared_dir / "map.csv")
@@ -222,7 +227,7 @@ def test_elevation_map_of_a_biconic_gives_the_biconic_answer(comm, shared_dir):
         assert a == pytest.approx(b, rel=1e-6)
         fit = summaries["map"]["geometry_fit"]
         assert fit["zernike_order"] == 6 and fit["anterior_rms_mm"] < 1e-9 and fit["posterior_rms_mm"] < 1e-9
-        assert fit["sha256"] == reference.file_sha256(shared_dir / "map.csv")
+        assert fit["sha256"] == file_sha256(shared_dir / "map.csv")
         assert "geometry_fit" not in summaries["biconic"]
 
 
@@ -271,11 +276,11 @@ def test_asymmetric_map_resolves_auto_to_full(tmp_path):
 
 def test_elevation_csv_keys_the_mesh_cache_by_content(tmp_path):
     params = MeshParameters(8, 3, "quarter")
-    a = reference.TopographyParameters(str(elevation_csv(tmp_path / "a.csv")))
-    b = reference.TopographyParameters(str(elevation_csv(tmp_path / "b.csv")))
+    a = TopographyParameters(str(elevation_csv(tmp_path / "a.csv")))
+    b = TopographyParameters(str(elevation_csv(tmp_path / "b.csv")))
     assert cache_key(a.fit(), params) == cache_key(b.fit(), params)
-    c = reference.TopographyParameters(str(elevation_csv(tmp_path / "c.csv", CorneaGeometry(central_thickness_mm=0.55))))
+    c = TopographyParameters(str(elevation_csv(tmp_path / "c.csv", CorneaGeometry(central_thickness_mm=0.55))))
     assert cache_key(c.fit(), params) != cache_key(a.fit(), params)
     with pytest.raises(InputError) as err:
-        reference.TopographyParameters(str(tmp_path / "nothing.csv"))
+        TopographyParameters(str(tmp_path / "nothing.csv"))
     assert err.value.field == "elevation_csv"

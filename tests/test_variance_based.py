@@ -14,16 +14,8 @@ import ufl
 from mpi4py import MPI
 
 from cornea_fenicsx.errors import InputError
-from cornea_fenicsx.variance_based import (
-    ConcentrationProfile,
-    VarianceBasedFibres,
-    b_from_kappa,
-    fourth_moment,
-    fourth_moment_coefficients,
-    pseudo_invariants_numpy,
-    second_moment,
-    von_mises_moments,
-)
+from cornea_fenicsx.constitutive.variance_based import ConcentrationProfile, VarianceBasedFibres, b_from_kappa, fourth_moment, fourth_moment_coefficients, pseudo_invariants_numpy, second_moment, von_mises_moments
+from cornea_fenicsx.fem.fibres import strain_energy as fibre_strain_energy
 
 B_VALUES = [0.0, 0.5, 2.0, 10.0]
 
@@ -214,7 +206,7 @@ def cube():
     # same number but a ~30 s compile). Varying t also gives the finite differences along V.
     tv = ufl.variable(c["t"])
     G = ufl.variable(c["F"] + tv * c["V"])
-    psi = law.strain_energy(G, [c["a1"], c["a2"]], [c["k1"], c["k2"]], [c["c41"], c["c42"]], c["s"])
+    psi = fibre_strain_energy(law, G, [c["a1"], c["a2"]], [c["k1"], c["k2"]], [c["c41"], c["c42"]], c["s"])
     PW = ufl.inner(ufl.diff(psi, G), c["W"])
     F = c["F"]
     Cbar = ufl.det(F) ** (-2.0 / 3.0) * F.T * F
@@ -369,7 +361,7 @@ def test_concentration_profile():
 
 def VB_UFL(kappa, mean_cos4):
     a0 = ufl.as_vector([1.0, 0.0, 0.0])
-    return VarianceBasedFibres().strain_energy(ufl.Identity(3), [a0], kappa, mean_cos4)
+    return fibre_strain_energy(VarianceBasedFibres(), ufl.Identity(3), [a0], kappa, mean_cos4)
 
 
 @pytest.mark.parametrize(
@@ -396,7 +388,7 @@ def VB_UFL(kappa, mean_cos4):
         (lambda: second_moment([0.0, 0.0, 1.0], 0.4), "kappa"),
         (lambda: VarianceBasedFibres().energy_numpy(-np.eye(3), [1.0, 0, 0], 0.1, 0.7), "F"),
         (lambda: VarianceBasedFibres().energy_numpy(np.eye(3), np.eye(3)[:2], [0.1], 0.7), "kappa"),
-        (lambda: VarianceBasedFibres().strain_energy(ufl.Identity(3), [], 0.1, 0.7), "a0_list"),
+        (lambda: fibre_strain_energy(VarianceBasedFibres(), ufl.Identity(3), [], 0.1, 0.7), "a0_list"),
         (lambda: VB_UFL(kappa=0.5, mean_cos4=0.7), "kappa"),
         (lambda: VB_UFL(kappa=0.1, mean_cos4=0.1), "mean_cos4"),  # needs ⟨cos⁴⟩ ≥ 0.8²
         (lambda: VB_UFL(kappa=[0.1, 0.1], mean_cos4=0.7), "kappa"),  # one family, two values

@@ -6,17 +6,16 @@ import argparse
 import json
 import sys
 
-import numpy as np
 from pathlib import Path
 
 from .errors import InputError, SolverFailure
-from .unload import add_unload_args, cmd_unload
+from .workflows import commands
 
 EXIT_INPUT, EXIT_SOLVE, EXIT_INTERRUPTED = 2, 3, 130
 
 
 def _interrupted():
-    from .job import Interrupted
+    from .workflows.console import Interrupted
     return Interrupted
 
 
@@ -51,26 +50,7 @@ def _add_mesh_args(p):
 
 
 def cmd_mesh(args) -> int:
-    from . import mesh as mesh_mod
-    from .geometry import CorneaGeometry
-    from .grid import MeshParameters, build_grid
-    from .microstructure import build_trusswork
-
-    geo_kw = {} if args.thickness is None else {"central_thickness_mm": args.thickness}
-    try:
-        geometry = CorneaGeometry(**geo_kw)
-    except InputError as err:
-        raise InputError("--thickness" if err.field == "central_thickness_mm" else err.field, err.allowed)
-    try:
-        params = MeshParameters(args.n_meridian, args.n_layers, args.symmetry)
-    except InputError as err:
-        raise InputError("--" + err.field.replace("_", "-"), err.allowed)
-    grid = build_grid(geometry, params)
-    report = mesh_mod.mesh_report(grid, geometry)
-    report["trusses"] = build_trusswork(grid).counts
-    if args.output is not None:
-        mesh_mod.write_msh(grid, args.output)
-        report["msh"] = str(args.output)
+    report = commands.mesh(args.n_meridian, args.n_layers, args.symmetry, args.thickness, args.output)
     if args.json:
         print(json.dumps(report))
     else:
@@ -99,26 +79,14 @@ def _add_export_args(p):
 
 
 def cmd_check(args) -> int:
-    from .scene import load_scene
-
-    scene = load_scene(args.scene, args.set)
-    print(f"{args.scene}: valid ({scene.model.kind}, {scene.describe_mesh()}, {scene.solver.method})")
+    print(commands.check(args.scene, args.set))
     return 0
 
 
 def cmd_run(args) -> int:
     from mpi4py import MPI
-    from .job import Job
-    from .scene import load_scene
 
-    from .job import read_restart
-
-    scene = load_scene(args.scene, args.set)
-    restart = None if args.restart is None else read_restart(args.restart, scene)
-    outdir = args.output or args.restart or Path("results") / args.scene.stem
-    if "auto" in (scene.mesh.symmetry, scene.mesh.resolution) and MPI.COMM_WORLD.rank == 0 and not args.quiet:
-        print(f"mesh: {scene.describe_mesh()}")
-    summary = Job(scene, outdir, MPI.COMM_WORLD, quiet=args.quiet, restart=restart).run()
+    summary, outdir = commands.run(args.scene, args.set, args.output, args.restart, args.quiet, MPI.COMM_WORLD)
     if MPI.COMM_WORLD.rank == 0 and not args.quiet:
         last = summary["steps"][-1]
         print(f"{last['iop_mmHg']:g} mmHg: apex displacement {last['apex_displacement_mm']:.6f} mm; "
@@ -127,14 +95,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .export import model_arrays
-    from .output import write_npz
-    from .scene import load_scene
-
-    scene = load_scene(args.scene, args.set)
-    if args.output.suffix != ".npz":
-        raise InputError("-o", f"must name a .npz file (got {args.output})")
-    write_npz(args.output, **model_arrays(scene))
+    commands.export(args.scene, args.set, args.output)
     return 0
 
 
@@ -148,29 +109,35 @@ def _add_calibrate_args(p):
 
 def cmd_calibrate(args) -> int:
     from mpi4py import MPI
-    from . import calibration as cal
-    from .output import atomic_write_text, write_json
-    from .scene import load_scene, scene_to_toml
 
-    scene = load_scene(args.scene, args.set)
-    data = cal.read_curve_csv(args.data)
-    names = [n.strip() for n in args.fit.split(",") if n.strip()]
-    if not names:
-        raise InputError("--fit", "name at least one parameter")
-    cal.resolve_names(scene, names)
-    if args.max_evaluations < 1:
-        raise InputError("--max-evaluations", "must be >= 1")
-    result = cal.calibrate(scene, data, names, MPI.COMM_WORLD, args.max_evaluations)
-    if MPI.COMM_WORLD.rank == 0:
-        outdir = args.output or Path("results") / f"{args.scene.stem}-calibration"
-        write_json(outdir / "calibration.json", result.as_dict())
-        atomic_write_text(outdir / "fitted-scene.toml", scene_to_toml(scene.with_values(result.fitted)))
-        cal.plot_fit(outdir / "fit.png", data, result)
-        for key in result.keys:
-            lo, hi = result.ci95[key]
-            print(f"{key} = {result.fitted[key]:.6g}  (95 % CI {lo:.6g} .. {hi:.6g}; start {result.initial[key]:.6g})")
-        print(f"rms residual {np.sqrt(np.mean(result.residuals**2)):.3g} mm after {result.evaluations} solves; "
-              f"results in {outdir}")
+    commands.calibrate(args.scene, args.set, args.data, args.fit, args.output, args.max_evaluations,
+                       MPI.COMM_WORLD)
+    return 0
+
+
+def _add_unload_args(p) -> None:
+    p.add_argument("scene", type=Path, help="scene file (TOML); its geometry is the measured one "
+                   "at its last IOP level")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene value (repeatable)")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="output directory (default results/<scene name>-unload)")
+    p.add_argument("--tolerance-um", type=float, default=1.0,
+                   help="converged when every anterior and posterior node is this close to the "
+                   "measured shape after pressurisation (um, default 1)")
+    p.add_argument("--max-iterations", type=int, default=30, help="reference updates allowed")
+    p.add_argument("--acceleration", default="anderson", help="anderson | aitken | none")
+    p.add_argument("--memory", type=int, default=5, help="Anderson memory (residuals kept)")
+    p.add_argument("--quiet", action="store_true", help="no per-iteration lines")
+
+
+def cmd_unload(args) -> int:
+    """Exit 0 converged, 2 invalid input, 3 a forward solve failed or the fixed point did not
+    converge (the outputs are written either way when there is a result)."""
+    from mpi4py import MPI
+
+    commands.unload(args.scene, args.set, args.output, args.tolerance_um, args.max_iterations,
+                    args.acceleration, args.memory, args.quiet, MPI.COMM_WORLD)
     return 0
 
 
@@ -180,7 +147,7 @@ COMMANDS = {
     "run": (cmd_run, _add_run_args, "solve a scene and write its results"),
     "export": (cmd_export, _add_export_args, "write the discretised model as arrays (.npz)"),
     "calibrate": (cmd_calibrate, _add_calibrate_args, "fit material parameters to an IOP-apex curve"),
-    "unload": (cmd_unload, add_unload_args, "find the stress-free geometry of a measured (loaded) one"),
+    "unload": (cmd_unload, _add_unload_args, "find the stress-free geometry of a measured (loaded) one"),
 }
 
 

@@ -11,6 +11,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
+from petsc4py import PETSc
+
 
 @dataclass
 class StepResult:
@@ -118,13 +120,11 @@ class LinearPredictor:
         self._work = None
 
     def _pressure(self) -> float:
-        return float(self.model.pressure.value)
+        return self.model.load_parameter
 
     def predict(self, x) -> bool:
         """x holds the state the step starts from (u_n); overwrite it with the prediction.
         Returns whether an extrapolation was applied."""
-        from petsc4py import PETSc
-
         if not self.enabled:
             return False
         if self._states:
@@ -157,6 +157,13 @@ class LinearPredictor:
         else:
             old = x.copy()
         self._states.append((self._pressure(), old))
+
+    def close(self) -> None:
+        """Destroy the stored states and the work vector."""
+        self._clear()
+        if self._work is not None:
+            self._work.destroy()
+            self._work = None
 
     def _clear(self) -> None:
         for _, vec in self._states:

@@ -1,0 +1,53 @@
+"""Keratoconus as a damage field (paper §3.3, MODEL.md §7).
+
+d(X) = d_max max(0, 1 - rho^2 / R_d^2), rho the in-plane distance from the cone centre
+(default 1 mm inferior on the SI meridian). The stiffness parameters k1, epsilon, mu1, mu2
+(and the VB k1) are multiplied by (1 - d); the bulk modulus K never is. R_d is not given in
+the paper: 2.5 mm (a 5 mm cone) by default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class DamageParameters:
+    """d_max in [0, 1) (0: healthy), radius_mm > 0, cone centre (centre_x_mm, centre_y_mm)."""
+
+    d_max: float = 0.0
+    radius_mm: float = 2.5
+    centre_x_mm: float = 0.0
+    centre_y_mm: float = -1.0
+
+    def __post_init__(self):
+        for name in ("d_max", "radius_mm", "centre_x_mm", "centre_y_mm"):
+            if not math.isfinite(getattr(self, name)):
+                raise InputError(name, "must be a finite number")
+        if not 0.0 <= self.d_max <= 1.0:
+            raise InputError("d_max", f"must be in [0, 1] (got {self.d_max})")
+        if self.radius_mm <= 0:
+            raise InputError("radius_mm", f"must be > 0 mm (got {self.radius_mm})")
+
+    @property
+    def active(self) -> bool:
+        return self.d_max > 0.0
+
+    @property
+    def symmetric_about_x0(self) -> bool:
+        """Mirror symmetry about x = 0 (the half model stays valid)."""
+        return not self.active or self.centre_x_mm == 0.0
+
+    @property
+    def symmetric_about_y0(self) -> bool:
+        return not self.active or self.centre_y_mm == 0.0
+
+    def at(self, x, y):
+        """d at in-plane points (numpy)."""
+        rho2 = (np.asarray(x) - self.centre_x_mm) ** 2 + (np.asarray(y) - self.centre_y_mm) ** 2
+        return self.d_max * np.maximum(0.0, 1.0 - rho2 / self.radius_mm**2)

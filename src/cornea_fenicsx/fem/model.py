@@ -1,0 +1,165 @@
+"""The coupled multiscale cornea model: the continuum's forms (ECM, VB fibres, IOP follower
+load; `forms.py`) plus the trusswork (custom assembly; `truss_assembly.py`), with the limbus
+and symmetry conditions (`boundary.py`).
+
+Solvers see it only through the protocol of `solvers/protocol.py`: `residual`, `jacobian`,
+`set_state`, `state`, `create_vector`/`create_matrix` (the caller owns and destroys what they
+return), `external_force_norm` and `load_parameter`.
+"""
+
+from __future__ import annotations
+
+import dolfinx
+import dolfinx.fem.petsc as fp
+import numpy as np
+import ufl
+from petsc4py import PETSc
+
+from ..constitutive.damage import DamageParameters
+from ..constitutive.materials import Materials
+from ..microstructure.trusswork import build_trusswork
+from .boundary import boundary_conditions, dirichlet_dofs
+from .dofmap import GridDofMap
+from .forms import CorneaForms, damage_ufl
+from .mesh import CorneaMesh
+from .nullspace import rigid_body_modes
+from .observables import ModelObservables
+from .parameters import MMHG_TO_MPA, ModelParameters, check_limbus
+from .truss_assembly import TrussAssembler
+
+
+class CorneaModel(ModelObservables):
+    """Forms, boundary conditions and truss assembly on one cornea mesh.
+
+    limbus: 'clamped' (every limbus node fixed, the ex vivo protocol), 'pinned' (only the
+    posterior limbus ring fixed: the section rotates freely, no bending moment) or 'roller'
+    (u.nu = 0 on the limbus face by a penalty: with radial node columns on a sphere the cap is a
+    sector of the full shell, the analytic verification of docs/accuracy.md).
+    damage: the keratoconus field scaling k1, epsilon, mu1, mu2 (never K).
+    Call `close()` when done: it destroys the PETSc objects the model holds."""
+
+    def __init__(self, cornea_mesh: CorneaMesh, materials: Materials = Materials(),
+                 params: ModelParameters = ModelParameters(), limbus: str = "clamped",
+                 damage: DamageParameters = DamageParameters()):
+        self.cmesh, self.materials, self.params = cornea_mesh, materials, params
+        self.limbus, self.damage = check_limbus(limbus), damage
+        msh = cornea_mesh.mesh
+        self.V = dolfinx.fem.functionspace(msh, ("Lagrange", params.degree, (3,)))
+        self.u = dolfinx.fem.Function(self.V, name="displacement")
+        self.pressure = dolfinx.fem.Constant(msh, 0.0)  # MPa
+        self.forms = CorneaForms(cornea_mesh, self.u, self.pressure, materials, params, damage, limbus)
+        self.bcs = boundary_conditions(self.V, cornea_mesh, limbus)
+        self.bc_dofs = dirichlet_dofs(self.bcs)
+        self.dofmap = GridDofMap(cornea_mesh, self.V)
+        self.trusswork = build_trusswork(cornea_mesh.grid)
+        self.trusses = None
+        if params.kind == "coupled":
+            mid = self.trusswork.midpoints(cornea_mesh.grid.nodes)
+            scale = 1.0 - damage.at(mid[:, 0], mid[:, 1])
+            self.trusses = TrussAssembler(cornea_mesh, self.V, self.dofmap, self.trusswork,
+                                          materials, area_scale=scale)
+
+    @property
+    def comm(self):
+        return self.cmesh.comm
+
+    @property
+    def state(self) -> PETSc.Vec:
+        """The displacement's own PETSc vector (read it; change it with `set_state`)."""
+        return self.u.x.petsc_vec
+
+    @property
+    def load_parameter(self) -> float:
+        """The IOP in MPa: what the load stepping varies."""
+        return float(self.pressure.value)
+
+    def set_iop_mmHg(self, iop_mmHg: float) -> None:
+        self.pressure.value = iop_mmHg * MMHG_TO_MPA
+
+    def set_materials(self, materials: Materials) -> None:
+        """Change the material parameters in place (no recompilation). The fibre dispersion
+        profile is fixed at construction."""
+        self.forms.set_materials(materials)
+        if self.trusses is not None:
+            self.trusses.laws = materials
+        self.materials = materials
+
+    def set_state(self, x: PETSc.Vec) -> None:
+        """u = x (x's ghosts are updated first)."""
+        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        x.copy(self.u.x.petsc_vec)
+        self.u.x.scatter_forward()
+
+    def residual(self, x, b) -> None:
+        """b = R(x) = internal - external forces; Dirichlet rows hold x - g.
+
+        No lifting: every Dirichlet value here is zero and x satisfies the conditions (Newton
+        and DR never move those dofs), so the lifting term A (g - x) vanishes."""
+        self.set_state(x)
+        with b.localForm() as bl:
+            bl.set(0.0)
+        fp.assemble_vector(b, self.forms.residual)
+        if self.trusses is not None:
+            with b.localForm() as bl:
+                self.trusses.add_residual(bl.array, self.u.x.array)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fp.set_bc(b, self.bcs, x0=x, alpha=-1.0)
+
+    def jacobian(self, x, J) -> None:
+        """J = dR/du at x (ECM + follower load + trusses), unit rows/columns for Dirichlet dofs."""
+        self.set_state(x)
+        J.zeroEntries()
+        fp.assemble_matrix(J, self.forms.jacobian, bcs=self.bcs, diag=1.0)
+        J.assemble()
+        if self.trusses is not None:
+            self.trusses.add_tangent(J, self.u.x.array, self.bc_dofs)
+
+    def create_matrix(self) -> PETSc.Mat:
+        """A new matrix with the Jacobian's sparsity (the caller destroys it)."""
+        return fp.create_matrix(self.forms.jacobian)
+
+    def create_vector(self) -> PETSc.Vec:
+        """A new ghosted vector on the displacement's layout (the caller destroys it)."""
+        return fp.create_vector(self.V)
+
+    def external_force_norm(self) -> float:
+        """||F_ext||_2 of the IOP at the current state (Dirichlet dofs excluded)."""
+        b = fp.assemble_vector(self.forms.pressure_load)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fp.set_bc(b, self.bcs, alpha=0.0)
+        norm = b.norm()
+        b.destroy()
+        return norm
+
+    def rigid_body_modes(self):
+        """The six rigid-body modes as a PETSc near-nullspace (for GAMG), and the dolfinx vectors
+        holding them (keep them alive as long as the nullspace)."""
+        return rigid_body_modes(self.V)
+
+    def column_blocks(self) -> np.ndarray:
+        """Global block id of every owned dof: the node columns through the thickness (all dofs
+        of the N_L + 1 nodes with the same grid indices (i, j), on whichever ranks they are
+        owned). A non-vertex dof (q2) gets its node's own block."""
+        imap = self.V.dofmap.index_map
+        bs = self.V.dofmap.index_map_bs
+        g = self.dofmap.node_of_dof[: imap.size_local]
+        grid = self.cmesh.grid
+        ij = grid.node_ijs[np.maximum(g, 0), :2].astype(np.int64)
+        key = ij[:, 0] * (grid.params.n_meridian + 1) + ij[:, 1]
+        other = g < 0
+        key[other] = (grid.params.n_meridian + 1) ** 2 + imap.local_range[0] + np.nonzero(other)[0]
+        return np.repeat(key, bs)
+
+    def damage_function(self):
+        """The damage field d as a scalar Function in the displacement's degree (for output)."""
+        space = dolfinx.fem.functionspace(self.cmesh.mesh, ("Lagrange", self.params.degree))
+        d = dolfinx.fem.Function(space, name="damage")
+        if self.damage.active:
+            X = ufl.SpatialCoordinate(self.cmesh.mesh)
+            d.interpolate(dolfinx.fem.Expression(damage_ufl(self.damage, X), space.element.interpolation_points))
+        return d
+
+    def close(self) -> None:
+        """Destroy the PETSc objects the model owns (the truss tangent's COO matrix)."""
+        if self.trusses is not None:
+            self.trusses.close()

@@ -1,0 +1,153 @@
+"""Custom assembly of the trusswork into dolfinx/PETSc: forces into the ghosted residual vector,
+6x6 tangents into the Jacobian (paper Eq. Truss1-Truss4), all vectorised.
+
+Ownership under MPI: a truss is evaluated by the rank that owns its owner cell (the first grid
+cell containing it), so every truss counts exactly once; its two nodes belong to that cell and
+are therefore local (owned or ghost) on that rank.
+
+Tangent: the 6x6 blocks go into a separate PETSc matrix with COO preallocation (global
+indices), then `J.axpy(1, T, SUBSET_NONZERO_PATTERN)` — every truss joins two nodes of one
+hexahedron, so its entries lie inside the Q1 sparsity. Entries in Dirichlet rows or columns
+are zeroed in the COO values, leaving dolfinx's unit diagonal there untouched.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from petsc4py import PETSc
+
+from ..constitutive.materials import Materials
+from ..microstructure.truss import truss_energy, truss_forces_and_tangents
+from ..microstructure.trusswork import COLLAGEN, Trusswork
+from .dofmap import GridDofMap, owned_grid_cells
+
+
+class TrussAssembler:
+    """The trusses this rank evaluates, bound to the vector function space V."""
+
+    def __init__(self, cornea_mesh, V, dofmap: GridDofMap, trusswork: Trusswork, laws: Materials,
+                 area_scale: np.ndarray | None = None):
+        mine = np.zeros(len(cornea_mesh.grid.hexes), dtype=bool)
+        mine[owned_grid_cells(cornea_mesh)] = True
+        sel = mine[trusswork.owner_cell]
+        self.index = np.nonzero(sel)[0]                     # into the global trusswork
+        self.dofs = dofmap.dof_of_node[trusswork.nodes[sel]]               # (t, 2) local block dofs
+        assert np.all(self.dofs >= 0), "truss node not local to its owner cell's rank"
+        self.X = cornea_mesh.grid.nodes[trusswork.nodes[sel]]  # (t, 2, 3) reference positions
+        self.L = trusswork.length_mm[sel]
+        scale = np.ones(len(trusswork.kind)) if area_scale is None else area_scale
+        self.A = trusswork.area_mm2[sel] * scale[sel]
+        self.collagen = trusswork.kind[sel] == COLLAGEN
+        self.laws = laws
+        self.V = V
+        self._coo = None
+        bs = V.dofmap.index_map_bs
+        self._flat = (bs * self.dofs[:, :, None] + np.arange(3)).reshape(-1, 6)  # (t, 6)
+        self._setup_fast_residual()
+
+    # -- kinematics ------------------------------------------------------------------------
+    def positions(self, u_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Deformed node positions (t, 3) of ends a and b from the local (ghosted) dof array."""
+        u = u_local.reshape(-1, 3)
+        return self.X[:, 0] + u[self.dofs[:, 0]], self.X[:, 1] + u[self.dofs[:, 1]]
+
+    def _evaluate(self, u_local, want_tangent):
+        # a trial state far off (collagen's exp(k2 (lambda-1)^2) overflows) gives inf/nan on
+        # purpose: the solvers see a non-finite residual and cut back, so numpy need not warn
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._evaluate_unguarded(u_local, want_tangent)
+
+    def _evaluate_unguarded(self, u_local, want_tangent):
+        xa, xb = self.positions(u_local)
+        n = len(self.L)
+        T_b = np.empty((n, 3))
+        K = np.empty((n, 6, 6)) if want_tangent else None
+        stretch, force = np.empty(n), np.empty(n)
+        for mask, law in ((self.collagen, self.laws.collagen), (~self.collagen, self.laws.crosslink)):
+            r = truss_forces_and_tangents(xa[mask], xb[mask], self.L[mask], self.A[mask],
+                                          law.stress, law.stiffness, want_tangent)
+            T_b[mask], stretch[mask], force[mask] = r.T_b, r.stretch, r.force
+            if want_tangent:
+                K[mask] = r.K
+        return T_b, K, stretch, force
+
+    # -- residual ----------------------------------------------------------------------------
+    def _setup_fast_residual(self) -> None:
+        """Precomputed arrays of the residual-only path (called at every DR iteration): the
+        trusses reordered so each law's are contiguous (slices, not boolean masks), the flat
+        dof indices of both ends, and the reference edge vectors X_b − X_a."""
+        order = np.argsort(~self.collagen, kind="stable")  # collagen first
+        self._n_collagen = int(self.collagen.sum())
+        flat = self._flat[order]
+        self._flat_a = np.ascontiguousarray(flat[:, :3].ravel())
+        self._flat_b = np.ascontiguousarray(flat[:, 3:].ravel())
+        self._flat_ab = np.concatenate([self._flat_a, self._flat_b])
+        self._dX = np.ascontiguousarray(self.X[order, 1] - self.X[order, 0])
+        self._L_sorted = self.L[order]
+        self._A_sorted = self.A[order]
+
+    def add_residual(self, b_local: np.ndarray, u_local: np.ndarray) -> None:
+        """b += internal truss forces (local ghosted array; the caller reverse-scatters).
+
+        The same forces as `_evaluate` (T_b = P A n on node b, −T_b on node a) by a leaner
+        path: gathers with np.take, law evaluation on contiguous slices, one bincount."""
+        d = np.take(u_local, self._flat_b) - np.take(u_local, self._flat_a)
+        d = d.reshape(-1, 3)
+        d += self._dX                                        # x_b − x_a
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        lam = length / self._L_sorted
+        nc = self._n_collagen
+        stress = np.empty_like(lam)
+        with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _evaluate
+            stress[:nc] = self.laws.collagen.stress(lam[:nc])
+            stress[nc:] = self.laws.crosslink.stress(lam[nc:])
+            d *= (stress * self._A_sorted / length)[:, None]  # T_b = P A (x_b − x_a)/l
+        t_b = d.ravel()
+        b_local += np.bincount(self._flat_ab, weights=np.concatenate([-t_b, t_b]),
+                               minlength=len(b_local))
+
+    def energy(self, u_local: np.ndarray) -> float:
+        """Rank-local truss energy Σ A L ψ(λ) (N mm); reduce over ranks for the total."""
+        xa, xb = self.positions(u_local)
+        total = 0.0
+        for mask, law in ((self.collagen, self.laws.collagen), (~self.collagen, self.laws.crosslink)):
+            total += truss_energy(xa[mask], xb[mask], self.L[mask], self.A[mask], law.energy)
+        return total
+
+    def stretch_and_force(self, u_local):
+        _, _, stretch, force = self._evaluate(u_local, want_tangent=False)
+        return stretch, force
+
+    # -- tangent -----------------------------------------------------------------------------
+    def _setup_coo(self, J, bc_dofs_local: np.ndarray):
+        imap = self.V.dofmap.index_map
+        bs = self.V.dofmap.index_map_bs
+        glob_block = imap.local_to_global(self.dofs.ravel().astype(np.int32)).reshape(-1, 2)
+        glob = (bs * glob_block[:, :, None] + np.arange(3)).reshape(-1, 6)
+        rows = np.repeat(glob, 6, axis=1).ravel().astype(PETSc.IntType)
+        cols = np.tile(glob, (1, 6)).ravel().astype(PETSc.IntType)
+        is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
+        is_bc[bc_dofs_local] = True
+        fb = is_bc[self._flat]                                            # (t, 6)
+        self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1)
+        T = PETSc.Mat().create(comm=J.getComm())
+        T.setSizes(J.getSizes(), bsize=1)
+        T.setType(PETSc.Mat.Type.AIJ)
+        T.setPreallocationCOO(rows, cols)
+        self._coo = T
+
+    def add_tangent(self, J, u_local: np.ndarray, bc_dofs_local: np.ndarray) -> None:
+        """J += truss tangent, skipping Dirichlet rows and columns. J must be assembled."""
+        if self._coo is None:
+            self._setup_coo(J, bc_dofs_local)
+        _, K, _, _ = self._evaluate(u_local, want_tangent=True)
+        values = K.reshape(-1) * self._keep
+        self._coo.setValuesCOO(values, addv=PETSc.InsertMode.INSERT_VALUES)
+        J.axpy(1.0, self._coo, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+
+    def close(self) -> None:
+        """Destroy the COO matrix of the tangent (built at the first `add_tangent`)."""
+        if self._coo is not None:
+            self._coo.destroy()
+            self._coo = None

@@ -1,0 +1,77 @@
+"""Result files, each written atomically (temporary file in the same directory, then rename),
+so a reader never sees a half-written file and a rerun never mixes old and new content.
+
+Rank 0 writes; gathered arrays are in grid node order (the order of `cornea export`'s nodes).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry.reference_nodes import NODES_FORMAT
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; results are for sharing
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def write_json(path: Path, obj) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+def write_npz(path: Path, **arrays) -> None:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def write_curve_csv(path: Path, steps: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["iop_mmHg", "apex_displacement_mm", "central_thickness_mm", "iterations"])
+    writer.writerow([0.0, 0.0, steps[0]["reference_central_thickness_mm"] if steps else "", 0])
+    for s in steps:
+        writer.writerow([s["iop_mmHg"], f"{s['apex_displacement_mm']:.12g}",
+                         f"{s['central_thickness_mm']:.12g}", s["iterations"]])
+    atomic_write_text(path, buf.getvalue())
+
+
+def write_reference_nodes(path: Path, nodes: np.ndarray, params, **extra) -> None:
+    """Write a reference_nodes file (atomically) that `check_reference_nodes` accepts."""
+    buf = io.BytesIO()
+    np.savez(buf, nodes=np.asarray(nodes, dtype=float), n_meridian=np.array(params.n_meridian),
+             n_layers=np.array(params.n_layers), symmetry=np.array(params.symmetry),
+             format=np.array(NODES_FORMAT), **{k: np.asarray(v) for k, v in extra.items()})
+    atomic_write_bytes(Path(path), buf.getvalue())

@@ -1,0 +1,130 @@
+"""Options of dynamic relaxation (pure Python: validated with the scene, no PETSc needed).
+The algorithm they steer is described in `solver.py`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+from ...errors import InputError
+
+_MASS = ("gershgorin", "block", "cfl")
+_DAMPING = ("rayleigh", "kinetic")
+_MASS_SCALE = ("bound", "lanczos")
+
+
+def _finite_positive(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+@dataclass(frozen=True)
+class DynamicRelaxationOptions:
+    """Options of :class:`DynamicRelaxation` (see the module docstring for the algorithm).
+
+    time_step          fictitious Δt > 0. Dimensionless in effect: both masses scale with Δt²,
+                       so the iterates do not depend on it (1 is natural).
+    rtol, atol         converged when ‖R‖₂ ≤ max(rtol·‖F‖₂, atol) (Euclidean norms); ≥ 0,
+                       not both 0.
+    max_iterations     iteration limit (one residual evaluation per iteration), ≥ 1.
+    mass               "gershgorin" (from the tangent) | "block" (block-diagonal, from the
+                       tangent and the caller's blocks) | "cfl" (caller's lumped mass).
+    damping            "rayleigh" (c = 2ω₀) | "kinetic" (velocity reset at kinetic-energy peaks).
+    mass_refresh       "never" | "on-growth" | "every:N" (N ≥ 1) — see module docstring.
+    safety             ≥ 1: Gershgorin mass factor; the bound λ_max Δt² ≤ 4/safety leaves a
+                       (1 − 1/safety) stability margin for stiffening between refreshes.
+    damping_limit      upper bound on cΔt, in (0, 2).
+    refresh_growth     "on-growth" rule (b): residual growth factor since the last mass
+                       assembly that triggers a refresh, > 1.
+    divergence_factor  diverged when ‖R‖₂ > divergence_factor · ‖R⁰‖₂, > 1.
+    stagnation_iterations  stagnated when the best ‖R‖₂ has not fallen by 10 % over this many
+                       iterations (e.g. past the crosslinks' force peak, where no equilibrium
+                       exists): the step fails fast and the load stepping cuts back. Every
+                       stagnation_iterations / 5 iterations (at least 1000) the rate of the
+                       best ‖R‖₂ also predicts the iterations still needed; a solve that
+                       would overrun max_iterations fails then ("converging too slowly"), not
+                       at the limit (near a limit point ω₀ → 0 and DR crawls).
+    mass_scale         "bound" | "lanczos": for "gershgorin" and "block", keep the rigorous
+                       mass (λ_maxΔt² ≤ 4/safety by a norm bound) or scale it down by one
+                       factor c ≤ 1 so that the Lanczos estimate of λ_max(M⁻¹K) sits at the
+                       same 4/(safety Δt²) — see the module docstring.
+    lanczos_steps      Lanczos steps of that estimate (one tangent product each), ≥ 2.
+    mass_per_solve     true: compute the mass afresh at the start of every solve (the load
+                       changed the stiffness); false: start a solve with the previous solve's
+                       mass when there is one, relying on the mass_refresh rules (use with
+                       "on-growth") to catch stiffening.
+    """
+
+    time_step: float = 1.0
+    rtol: float = 1e-8
+    atol: float = 1e-14
+    max_iterations: int = 100000
+    mass: str = "gershgorin"
+    damping: str = "rayleigh"
+    mass_refresh: str = "on-growth"
+    safety: float = 1.1
+    damping_limit: float = 1.9
+    refresh_growth: float = 10.0
+    divergence_factor: float = 1e6
+    stagnation_iterations: int = 10000
+    mass_scale: str = "bound"
+    lanczos_steps: int = 40
+    mass_per_solve: bool = True
+    cfl_rule: str = "3d"
+
+    def __post_init__(self):
+        if not _finite_positive(self.time_step):
+            raise InputError("time_step", "a finite number > 0")
+        for name in ("rtol", "atol"):
+            x = getattr(self, name)
+            if not (isinstance(x, (int, float)) and not isinstance(x, bool)
+                    and math.isfinite(x) and x >= 0):
+                raise InputError(name, "a finite number >= 0")
+        if self.rtol == 0 and self.atol == 0:
+            raise InputError("rtol", "rtol and atol must not both be 0")
+        if (not isinstance(self.max_iterations, int) or isinstance(self.max_iterations, bool)
+                or self.max_iterations < 1):
+            raise InputError("max_iterations", "an integer >= 1")
+        if self.mass not in _MASS:
+            raise InputError("mass", " | ".join(f'"{m}"' for m in _MASS))
+        if self.cfl_rule not in ("paper", "3d"):
+            raise InputError("cfl_rule", '"paper" (rho = E dt^2 / h_min^2) | "3d" (rho = E dt^2 sum_i 1/h_i^2)')
+        if self.damping not in _DAMPING:
+            raise InputError("damping", " | ".join(f'"{d}"' for d in _DAMPING))
+        self.refresh_interval  # validates mass_refresh
+        if not (_finite_positive(self.safety) and self.safety >= 1):
+            raise InputError("safety", "a finite number >= 1")
+        if not (_finite_positive(self.damping_limit) and self.damping_limit < 2):
+            raise InputError("damping_limit", "a number in (0, 2)")
+        if not (_finite_positive(self.refresh_growth) and self.refresh_growth > 1):
+            raise InputError("refresh_growth", "a finite number > 1")
+        if not (_finite_positive(self.divergence_factor) and self.divergence_factor > 1):
+            raise InputError("divergence_factor", "a finite number > 1")
+        if (not isinstance(self.stagnation_iterations, int) or isinstance(self.stagnation_iterations, bool)
+                or self.stagnation_iterations < 1):
+            raise InputError("stagnation_iterations", "an integer >= 1")
+        if self.mass_scale not in _MASS_SCALE:
+            raise InputError("mass_scale", " | ".join(f'"{m}"' for m in _MASS_SCALE))
+        if self.mass_scale == "lanczos" and self.mass == "cfl":
+            raise InputError("mass_scale", '"lanczos" scales the tangent-based masses: '
+                             'mass = "gershgorin" or "block"')
+        if (not isinstance(self.lanczos_steps, int) or isinstance(self.lanczos_steps, bool)
+                or self.lanczos_steps < 2):
+            raise InputError("lanczos_steps", "an integer >= 2")
+        if not isinstance(self.mass_per_solve, bool):
+            raise InputError("mass_per_solve", "true or false")
+
+    @property
+    def refresh_interval(self) -> Optional[int]:
+        """N of "every:N"; None for "never" and "on-growth"."""
+        allowed = '"never" | "on-growth" | "every:N" with an integer N >= 1'
+        r = self.mass_refresh
+        if not isinstance(r, str):
+            raise InputError("mass_refresh", allowed)
+        if r in ("never", "on-growth"):
+            return None
+        if r.startswith("every:"):
+            tail = r[len("every:"):]
+            if tail.isdigit() and int(tail) >= 1:
+                return int(tail)
+        raise InputError("mass_refresh", allowed)

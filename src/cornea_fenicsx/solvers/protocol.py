@@ -1,0 +1,38 @@
+"""What a solver may know of a model: the protocol below, and nothing else (no import of the
+package's `fem` layer). `fem.CorneaModel` implements it; a test double can too."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+
+class Model(Protocol):
+    """A discretised quasi-static problem R(u; p) = 0 on PETSc vectors.
+
+    comm                 its MPI communicator (mpi4py)
+    state                the current displacement as a PETSc Vec (read only; see set_state)
+    load_parameter       the current load p (the IOP in MPa): the load path's coordinate
+    set_state(x)         make x the current displacement
+    residual(x, b)       b = R(x) = internal − external forces, Dirichlet rows x − g
+    jacobian(x, J)       J = dR/du at x, unit rows and columns for Dirichlet dofs
+    create_vector()      a new Vec on the state's layout; the caller destroys it
+    create_matrix()      a new Mat with the Jacobian's sparsity; the caller destroys it
+    external_force_norm()  ||F_ext||_2 at the current state (the convergence scale of DR)
+    rigid_body_modes()   (PETSc NullSpace, storage to keep alive): the near-nullspace of GAMG
+    column_blocks()      a global block id per owned dof (the block mass of DR)
+    """
+
+    comm: object
+    state: object
+    load_parameter: float
+
+    def set_state(self, x) -> None: ...
+    def residual(self, x, b) -> None: ...
+    def jacobian(self, x, J) -> None: ...
+    def create_vector(self): ...
+    def create_matrix(self): ...
+    def external_force_norm(self) -> float: ...
+    def rigid_body_modes(self): ...
+    def column_blocks(self) -> np.ndarray: ...

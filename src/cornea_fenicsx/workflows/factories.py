@@ -1,0 +1,42 @@
+"""The objects a workflow solves with, built from a scene: the model on its mesh and the load-step
+solver of its method; and the versions a result records."""
+
+from __future__ import annotations
+
+import platform
+
+from .. import __version__
+from .reference import scene_geometry
+from .scene import Scene
+
+
+def build_model(scene: Scene, comm, cmesh=None):
+    """The scene's `fem.CorneaModel`, on its mesh (the biconic, an elevation fit or reference
+    nodes: workflows/reference.py) or on `cmesh` if given (e.g. a moved mesh, unload.py).
+    The caller closes it."""
+    from ..fem.mesh import create
+    from ..fem.model import CorneaModel
+
+    if cmesh is None:
+        cmesh = create(scene_geometry(scene), scene.resolved_mesh, comm)
+    return CorneaModel(cmesh, scene.materials, scene.model, limbus=scene.loading.limbus,
+                       damage=scene.damage)
+
+
+def make_solver(scene: Scene, model, monitor=None):
+    """The scene's load-step solver (Newton or dynamic relaxation) on `model`; the caller
+    closes it."""
+    if scene.solver.method == "newton":
+        from ..solvers.newton import NewtonSolver
+        return NewtonSolver(model, scene.solver.newton, predictor=scene.solver.predictor)
+    from ..solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
+    return RelaxationStepSolver(model, scene.solver.dynamic_relaxation, monitor=monitor,
+                                predictor=scene.solver.predictor)
+
+
+def versions() -> dict:
+    import dolfinx
+    from petsc4py import PETSc
+
+    return {"cornea_fenicsx": __version__, "dolfinx": dolfinx.__version__,
+            "petsc": ".".join(map(str, PETSc.Sys.getVersion())), "python": platform.python_version()}

@@ -1,0 +1,203 @@
+"""`cornea run`: a scene from mesh to results. Output files in DIR (docs/outputs.md):
+
+summary.json, curve.csv, iop_apex.png, si_profile.png, solution.npz, scene.toml (the scene as
+run, every key explicit) and fields/ (displacement.bp for ParaView's ADIOS2 reader,
+trusses.pvd + trusses_NNN.vtu). After each converged level summary.json, curve.csv and
+solution.npz are rewritten, so a failed run keeps the converged steps' results.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, SolverFailure
+from ..results import files as out
+from ..results import plots
+from ..results.restart import RestartState, load_restart, write_restart
+from .console import InterruptFlag, Interrupted, Progress
+from .factories import build_model, make_solver, versions
+from .scene import Scene
+from .scene_io import scene_to_toml
+
+SUMMARY_SCHEMA = "cornea-fenicsx/summary/1"
+RESULT_FILES = ("summary.json", "curve.csv", "iop_apex.png", "si_profile.png", "solution.npz",
+                "scene.toml", "restart.npz") + tuple(
+    f"{kind}_{label}.png" for kind in ("power_axial", "power_tangential", "pachymetry")
+    for label in ("reference", "final"))
+
+
+def clear_previous_results(outdir: Path) -> None:
+    """Remove what an earlier run left in DIR, so a rerun never shows a mix of old and new."""
+    for name in RESULT_FILES:
+        (outdir / name).unlink(missing_ok=True)
+    shutil.rmtree(outdir / "fields", ignore_errors=True)
+
+
+def read_restart(directory: Path, scene: Scene) -> RestartState:
+    """Load DIR/restart.npz, checking it was written by the same scene."""
+    state = load_restart(directory)
+    path = Path(directory) / "restart.npz"
+    if state.scene_toml != scene_to_toml(scene):
+        raise InputError("--restart", f"{path} was written by a different scene (compare {Path(directory) / 'scene.toml'})")
+    if scene.model.element == "q2":
+        raise InputError("--restart", "needs element 'q1' or 'q1-sri' (the restart file holds vertex values)")
+    if len(state.steps) >= len(scene.loading.levels()):
+        raise InputError("--restart", f"{path}: every level was already solved")
+    return state
+
+
+class Job:
+    """One run of a scene into an output directory (optionally resumed from a restart file)."""
+
+    def __init__(self, scene: Scene, outdir: Path, comm, quiet: bool = False, restart=None):
+        self.scene, self.outdir, self.comm, self.quiet = scene, Path(outdir), comm, quiet
+        self.rank0 = comm.rank == 0
+        self.restart = restart
+        self.steps: list[dict] = [] if restart is None else list(restart.steps)
+        self.displacements: list[np.ndarray] = [] if restart is None else list(restart.displacements)
+        self.t0 = time.perf_counter()
+
+    def run(self) -> dict:
+        self.model = model = build_model(self.scene, self.comm)
+        solver = make_solver(self.scene, model)
+        try:
+            failure, interrupted = self._solve(model, solver)
+        finally:
+            solver.close()
+            model.close()
+        summary = self._finish(failure, interrupted is not None)
+        if failure is not None:
+            raise SolverFailure(str(failure) + f"; results of the converged steps are in {self.outdir}"
+                                f" (resume with --restart {self.outdir})")
+        if interrupted is not None:
+            raise interrupted
+        return summary
+
+    def _start(self, model):
+        """The levels still to solve, the IOP they start from and the first sub-step size."""
+        self.reference_thickness = model.central_thickness_mm()
+        levels, start_iop, increment = self.scene.loading.levels(), 0.0, None
+        if self.restart is not None:
+            model.set_displacement_from_grid(self.restart.displacements[-1])
+            levels = levels[len(self.restart.steps):]
+            start_iop, increment = self.restart.iop_mmHg, self.restart.increment
+            model.set_iop_mmHg(start_iop)
+        if self.rank0:
+            self.outdir.mkdir(parents=True, exist_ok=True)
+            if self.restart is None:
+                clear_previous_results(self.outdir)
+            out.atomic_write_text(self.outdir / "scene.toml", scene_to_toml(self.scene))
+        self.comm.barrier()
+        return levels, start_iop, increment
+
+    def _solve(self, model, solver):
+        """Ramp through the levels; (the load-stepping failure or None, the interrupt or None)."""
+        from ..results.fields import FieldWriter
+        from ..solvers.stepping import LoadSteppingFailure, ramp
+
+        scene = self.scene
+        levels, start_iop, increment = self._start(model)
+        self.fields = FieldWriter(model, self.outdir, scene.output.fields)
+        progress = Progress(len(levels), self.rank0 and not self.quiet)
+        unit = "Newton it." if scene.solver.method == "newton" else "DR it."
+        flag = InterruptFlag(self.comm)
+        failure = interrupted = None
+
+        def on_level(rec):
+            self._record(rec)
+            progress.update(rec, unit)
+            flag.check(len(self.steps))
+
+        try:
+            ramp(levels, model.set_iop_mmHg, solver, start_iop=start_iop, start_increment=increment,
+                 max_cutbacks=scene.solver.max_cutbacks, max_substeps=scene.solver.max_substeps,
+                 on_level=on_level)
+        except LoadSteppingFailure as err:
+            failure = err
+        except Interrupted as err:
+            interrupted = err
+        finally:
+            progress.close()
+            flag.restore()
+        self.fields.close()
+        return failure, interrupted
+
+    def _record(self, rec) -> None:
+        model = self.model
+        step = {"iop_mmHg": rec.iop_mmHg, "apex_displacement_mm": model.apex_displacement_mm(),
+                "central_thickness_mm": model.central_thickness_mm(),
+                "reference_central_thickness_mm": self.reference_thickness,
+                "iterations": rec.iterations, "substeps": rec.substeps, "cutbacks": rec.cutbacks,
+                "residual_norms": rec.residual_norms, "wall_s": rec.wall_s}
+        if rec.extra and any(rec.extra):
+            step["solver"] = rec.extra
+        self.steps.append(step)
+        disp = model.gather_displacement()
+        self.fields.write(rec.iop_mmHg, disp)
+        if self.rank0:
+            self.displacements.append(disp)
+            self._write_tables(status="running")
+            write_restart(self.outdir / "restart.npz", scene_to_toml(self.scene), self.steps,
+                          self.displacements, rec.iop_mmHg, rec.next_increment)
+
+    def _mesh_report(self) -> dict:
+        from ..fem.mesh import mesh_report
+
+        scene, model = self.scene, self.model
+        report = mesh_report(model.cmesh.grid, scene.geometry)
+        report["symmetry_requested"] = scene.mesh.symmetry
+        choice = scene.resolution_choice
+        report["resolution"] = choice.report() if choice else {"requested": "manual"}
+        imap = model.V.dofmap.index_map  # (q2 has edge, face and cell nodes too)
+        report["dofs"] = int(imap.size_global * model.V.dofmap.index_map_bs)
+        return report
+
+    def _write_tables(self, status: str, failure: str | None = None) -> dict:
+        scene, model = self.scene, self.model
+        summary = {"schema": SUMMARY_SCHEMA, "status": status, "failure": failure,
+                   "scene": scene.to_dict(), "versions": versions(),
+                   "mpi_ranks": self.comm.size, "mesh": self._mesh_report(),
+                   "trusses": model.trusswork.counts if model.trusses is not None else
+                   {"total": 0, "collagen": 0, "crosslink": 0},
+                   "steps": self.steps, "wall_s": time.perf_counter() - self.t0}
+        if scene.topography.active:
+            summary["geometry_fit"] = scene.topography.report()
+        out.write_json(self.outdir / "summary.json", summary)
+        out.write_curve_csv(self.outdir / "curve.csv", self.steps)
+        iop = np.array([s["iop_mmHg"] for s in self.steps])
+        disp = np.array(self.displacements) if self.displacements else np.zeros((0, len(model.cmesh.grid.nodes), 3))
+        out.write_npz(self.outdir / "solution.npz", iop_mmHg=iop, displacement=disp)
+        return summary
+
+    def _finish(self, failure, interrupted=False) -> dict | None:
+        if not self.rank0:
+            return None
+        status = "interrupted" if interrupted else ("completed" if failure is None else "failed")
+        summary = self._write_tables(status, None if failure is None else str(failure))
+        grid = self.model.cmesh.grid
+        if self.scene.output.plots and self.steps:
+            plots.plot_iop_apex(self.outdir / "iop_apex.png", self.steps,
+                                f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, "
+                                f"N_L={grid.params.n_layers}")
+            plots.plot_si_profile(self.outdir / "si_profile.png", grid,
+                                  self.displacements[-1], self.steps[-1]["iop_mmHg"])
+        if self.scene.output.clinical and self.steps:
+            summary["clinical"] = self._clinical(grid)
+            out.write_json(self.outdir / "summary.json", summary)
+        return summary
+
+    def _clinical(self, grid) -> dict:
+        from ..analysis.clinical import clinical_report, clinical_states
+
+        try:
+            states = clinical_states(grid, self.displacements[-1])
+            report = clinical_report(grid, self.displacements[-1], self.scene.damage.active, states)
+            if self.scene.output.plots:
+                plots.plot_clinical_maps(self.outdir, states)
+            return report
+        except (ValueError, np.linalg.LinAlgError) as err:  # a mesh too coarse to fit, say
+            return {"error": f"{type(err).__name__}: {err}"}

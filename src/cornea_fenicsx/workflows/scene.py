@@ -1,0 +1,189 @@
+"""Scenes: a TOML file validated into typed dataclasses. Unknown keys, wrong types and
+out-of-range values are rejected with one line naming the key (e.g. `mesh.n_layers: ...`).
+
+Sections: geometry, mesh, model, materials.{collagen,crosslink,matrix}, loading, solver
+(with solver.newton and solver.dynamic_relaxation), output, damage, topography (workflows/reference.py). Reading a TOML file into a Scene: scene_io.py. Every key is optional; defaults are
+the paper's (Table 1, Table 2) and documented in docs/scenes.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass, field
+
+from ..analysis.resolution import ResolutionChoice, choose
+from ..constitutive.damage import DamageParameters
+from ..constitutive.materials import Materials
+from ..errors import InputError
+from ..fem.parameters import LIMBUS_KINDS, ModelParameters
+from ..geometry.biconic import CorneaGeometry
+from ..geometry.elevation_map import TopographyParameters
+from ..geometry.grid import MeshParameters
+from ..solvers.dynamic_relaxation.options import DynamicRelaxationOptions
+from ..solvers.newton_options import NewtonOptions
+from .reference import check_scene, surface_symmetry
+from .schema import build
+
+SOLVER_METHODS = ("newton", "dynamic-relaxation")
+
+
+@dataclass(frozen=True)
+class LoadingParameters:
+    """IOP ramp (mmHg) and limbus support.
+
+    Either `iop_mmHg` (explicit increasing levels, the output steps) or `iop_max_mmHg` with
+    `steps` equal increments from 0. A level that fails is approached by cut-back sub-steps.
+    """
+
+    iop_max_mmHg: float = 30.0
+    steps: int = 10
+    iop_mmHg: tuple = ()
+    limbus: str = "clamped"
+
+    def __post_init__(self):
+        if not math.isfinite(self.iop_max_mmHg) or not 0 < self.iop_max_mmHg <= 200:
+            raise InputError("iop_max_mmHg", f"must be in (0, 200] mmHg (got {self.iop_max_mmHg})")
+        if not 1 <= self.steps <= 10000:
+            raise InputError("steps", f"must be an integer in 1..10000 (got {self.steps})")
+        levels = self.iop_mmHg
+        if any(not math.isfinite(v) or not 0 < v <= 200 for v in levels):
+            raise InputError("iop_mmHg", "levels must be finite and in (0, 200] mmHg")
+        if any(b <= a for a, b in zip(levels, levels[1:])):
+            raise InputError("iop_mmHg", "levels must be strictly increasing")
+        if self.limbus not in LIMBUS_KINDS:
+            raise InputError("limbus", f"must be one of {', '.join(LIMBUS_KINDS)} (got {self.limbus!r})")
+
+    def levels(self) -> list[float]:
+        if self.iop_mmHg:
+            return [float(v) for v in self.iop_mmHg]
+        return [self.iop_max_mmHg * (k + 1) / self.steps for k in range(self.steps)]
+
+
+@dataclass(frozen=True)
+class SolverParameters:
+    """method: 'newton' (PETSc SNES) or 'dynamic-relaxation'. max_cutbacks: how many times in a
+    row a failing load increment is halved before the run stops (exit status 3); max_substeps:
+    solves allowed for one IOP level before the run stops (a creeping, not converging, model);
+    predictor: start every load step (both methods) from the linear extrapolation of the last
+    two converged states instead of the last one (solvers/stepping.py, LinearPredictor)."""
+
+    method: str = "newton"
+    max_cutbacks: int = 8
+    max_substeps: int = 64
+    predictor: bool = True
+    newton: NewtonOptions = field(default_factory=NewtonOptions)
+    dynamic_relaxation: DynamicRelaxationOptions = field(default_factory=DynamicRelaxationOptions)
+
+    def __post_init__(self):
+        if self.method not in SOLVER_METHODS:
+            raise InputError("method", f"must be one of {', '.join(SOLVER_METHODS)} (got {self.method!r})")
+        if not 0 <= self.max_cutbacks <= 30:
+            raise InputError("max_cutbacks", f"must be an integer in 0..30 (got {self.max_cutbacks})")
+        if not 1 <= self.max_substeps <= 100000:
+            raise InputError("max_substeps", f"must be an integer in 1..100000 (got {self.max_substeps})")
+
+
+@dataclass(frozen=True)
+class OutputParameters:
+    """fields: write ParaView fields (VTX displacement + damage, VTU trusses and anterior
+    surface); plots: write PNGs; clinical: keratometry and pachymetry in summary.json (and
+    their maps when plots are on)."""
+
+    fields: bool = True
+    plots: bool = True
+    clinical: bool = True
+
+
+@dataclass(frozen=True)
+class Scene:
+    geometry: CorneaGeometry = field(default_factory=CorneaGeometry)
+    mesh: MeshParameters = field(default_factory=MeshParameters)
+    model: ModelParameters = field(default_factory=ModelParameters)
+    materials: Materials = field(default_factory=Materials)
+    loading: LoadingParameters = field(default_factory=LoadingParameters)
+    solver: SolverParameters = field(default_factory=SolverParameters)
+    output: OutputParameters = field(default_factory=OutputParameters)
+    damage: DamageParameters = field(default_factory=DamageParameters)
+    topography: TopographyParameters = field(default_factory=TopographyParameters)
+
+    def __post_init__(self):
+        check_scene(self)  # topography vs geometry and symmetry (reference.py)
+        sym, dmg = self.mesh.symmetry, self.damage
+        if sym in ("half", "quarter") and not dmg.symmetric_about_x0:
+            raise InputError("mesh.symmetry", f"'{sym}' needs damage.centre_x_mm = 0 (the cone "
+                             "must be mirror-symmetric about x = 0); use 'full'")
+        if sym == "quarter" and not dmg.symmetric_about_y0:
+            raise InputError("mesh.symmetry", "'quarter' needs a damage field symmetric about "
+                             "y = 0 (damage.centre_y_mm = 0); use 'half' for a cone on the SI meridian")
+        if self.mesh.resolution == "auto":
+            if self.model.kind == "coupled":
+                raise InputError("mesh.resolution", "'auto' is for the ecm-only and variance-based models: the "
+                                 "coupled model's mesh sets its f-bar, part of its physics; allowed: 'manual'")
+            self.resolution_choice  # raises InputError if no mesh meets the target
+
+    @functools.cached_property  # (frozen: computed once, then read by every resolved_mesh)
+    def resolution_choice(self) -> ResolutionChoice | None:
+        """The mesh picked by mesh.resolution = 'auto' (None when 'manual')."""
+        if self.mesh.resolution != "auto":
+            return None
+        return choose(self.model.kind, self.model.element, self.mesh.target_error)
+
+    def cheapest_symmetry(self, n_meridian: int | None = None) -> str:
+        """The smallest symmetric part the geometry, damage and loading allow: the biconic, the
+        trusswork (even N_M), the IOP and the limbus are mirror-symmetric about x = 0 and
+        y = 0; a damage field may break either plane."""
+        if (n_meridian or self.mesh.n_meridian) % 2:
+            return "full"
+        about_x0, about_y0 = surface_symmetry(self)  # an elevation map may break either plane
+        if self.damage.symmetric_about_x0 and about_x0:
+            return "quarter" if self.damage.symmetric_about_y0 and about_y0 else "half"
+        return "full"
+
+    @property
+    def resolved_mesh(self) -> MeshParameters:
+        """The mesh parameters with 'auto' resolution replaced by the chosen N_M, N_L and 'auto'
+        symmetry by the cheapest valid one."""
+        mesh, choice = self.mesh, self.resolution_choice
+        if choice is not None:  # (target_error back to its default: one cache file per mesh)
+            mesh = dataclasses.replace(mesh, n_meridian=choice.n_meridian, n_layers=choice.n_layers,
+                                       resolution="manual", target_error=MeshParameters.target_error)
+        if mesh.symmetry == "auto":
+            mesh = dataclasses.replace(mesh, symmetry=self.cheapest_symmetry(mesh.n_meridian))
+        return mesh
+
+    def describe_mesh(self) -> str:
+        """One line on the mesh solved, saying what 'auto' chose and why."""
+        mesh, choice = self.resolved_mesh, self.resolution_choice
+        text = f"N_M={mesh.n_meridian}, N_L={mesh.n_layers}"
+        if choice is not None:
+            text += (f" (resolution auto: predicted apex error {100 * choice.predicted_error:.2g} % <= "
+                     f"{100 * choice.target_error:.2g} %{', extrapolated' if choice.extrapolated else ''})")
+        if self.mesh.symmetry == "auto":
+            return text + f", symmetry auto -> {mesh.symmetry}"
+        return text + f", symmetry {mesh.symmetry}"
+
+    def with_values(self, values: dict) -> "Scene":
+        """A copy with dotted keys replaced, e.g. {'materials.collagen.k1_MPa': 2.0}, validated."""
+        table = self.to_dict()
+        for key, value in values.items():
+            node = table
+            *path, last = key.split(".")
+            for k in path:
+                node = node[k]
+            if last not in node:
+                raise InputError(key, "is not a scene key")
+            node[last] = value
+        return build(Scene, table)
+
+    def to_dict(self) -> dict:
+        return _to_plain(dataclasses.asdict(self))
+
+
+def _to_plain(obj):
+    if isinstance(obj, dict):
+        return {k: _to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_to_plain(v) for v in obj]
+    return obj
