@@ -23,7 +23,7 @@ from cornea_fenicsx.workflows.schema import build
 from cornea_fenicsx.workflows.scene_io import load_scene, scene_to_toml
 from cornea_fenicsx.workflows.unload import unload
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMALL = {"mesh": {"n_meridian": 8, "n_layers": 3, "symmetry": "quarter"},
          "loading": {"iop_mmHg": [7.5, 15.0]},
          "output": {"fields": False, "plots": False, "clinical": False}}
