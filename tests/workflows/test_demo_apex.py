@@ -1,0 +1,30 @@
+"""Every demo scene gives the apex displacements recorded before the restructuring of issue 14
+(tests/data/demo_apex.json, written at commit 204d9c9 by `cornea run` with the outputs off), to
+1e-12 mm at every level: the new layout changed no arithmetic."""
+
+import json
+from pathlib import Path
+
+import pytest
+from mpi4py import MPI
+
+from cornea_fenicsx.workflows import commands
+
+ROOT = Path(__file__).resolve().parents[2]
+RECORDED = json.loads((ROOT / "tests" / "data" / "demo_apex.json").read_text())
+NO_OUTPUTS = ["output.fields=false", "output.plots=false", "output.clinical=false"]
+
+
+def test_every_demo_is_recorded():
+    assert sorted(RECORDED) == sorted(p.name for p in (ROOT / "demos").glob("*.toml"))
+
+
+@pytest.mark.serial  # the partition changes the round-off, not the answer (cli tests: serial = MPI)
+@pytest.mark.parametrize("name", sorted(RECORDED))
+def test_demo_apex_displacements_unchanged(name, tmp_path):
+    summary, _ = commands.run(ROOT / "demos" / name, NO_OUTPUTS, tmp_path / "out", None, True, MPI.COMM_WORLD)
+    expected = RECORDED[name]
+    assert [s["iop_mmHg"] for s in summary["steps"]] == expected["iop_mmHg"]
+    assert summary["mesh"]["symmetry"] == expected["symmetry"]
+    apex = [s["apex_displacement_mm"] for s in summary["steps"]]
+    assert apex == pytest.approx(expected["apex_displacement_mm"], abs=1e-12, rel=0)
