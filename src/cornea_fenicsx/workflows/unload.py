@@ -150,34 +150,12 @@ def accelerator(kind: str, memory: int):
     return _Aitken() if kind == "aitken" else _Plain()
 
 
-def unload(scene, comm, iop_mmHg: float | None = None, tolerance_mm: float = 1e-3,
-           max_iterations: int = 30, acceleration: str = "anderson", memory: int = 5,
-           on_iteration=None, cmesh=None) -> UnloadResult:
-    """The unloaded reference of the scene's geometry (taken as measured at iop_mmHg, default
-    the scene's last load level). Raises SolverFailure if a forward solve on the measured shape
-    fails; returns converged = False after max_iterations reference updates.
-
-    on_iteration(record: dict) is called on every rank after every forward solve."""
-    from ..fem.mesh import create, with_nodes
+def _forward_solver(scene, comm, cmesh, levels):
+    """forward(X): u(X) in grid order on every rank (or None), why it failed, solve info."""
+    from ..fem.mesh import with_nodes
     from ..solvers.stepping import LoadSteppingFailure, ramp
 
-    t0 = time.perf_counter()
-    if not (np.isfinite(tolerance_mm) and tolerance_mm > 0):
-        raise InputError("--tolerance", f"must be a positive length (got {tolerance_mm!r})")
-    if not isinstance(max_iterations, int) or max_iterations < 0:
-        raise InputError("--max-iterations", f"must be an integer >= 0 (got {max_iterations!r})")
-    accel = accelerator(acceleration, memory)
-    levels = forward_levels(scene, iop_mmHg)
-    p = levels[-1] if levels else 0.0
-    if cmesh is None:
-        cmesh = create(scene_geometry(scene), scene.resolved_mesh, comm)
-    x_meas = np.array(cmesh.grid.nodes, dtype=float)
-    hexes = cmesh.grid.hexes
-    surface = surface_node_mask(cmesh.grid)
-    history, mismatch = [], []
-
     def forward(X):
-        """u(X) in grid order on every rank, or None if the load stepping failed."""
         model = build_model(scene, comm, cmesh=with_nodes(cmesh, X))
         solver = make_solver(scene, model)
         t = time.perf_counter()
@@ -196,46 +174,71 @@ def unload(scene, comm, iop_mmHg: float | None = None, tolerance_mm: float = 1e-
             solver.close()
             model.close()
 
-    def tangled(X) -> bool:
-        return not bool(np.all(corner_scaled_jacobians(X, hexes) > 0))
+    return forward
 
+
+def _next_reference(forward, hexes, X, g, proposal, step_kind, history):
+    """The first of the proposal, the plain step and the half step that is untangled and whose
+    forward solve succeeds: (X, u, info, kind), or SolverFailure."""
+    candidates = [(proposal, step_kind)]
+    if step_kind != "plain":
+        candidates.append((g, "plain (fallback)"))
+    candidates.append((X + 0.5 * (g - X), "half step (fallback)"))
+    why = ""
+    for Xn, kind in candidates:
+        if not np.all(corner_scaled_jacobians(Xn, hexes) > 0):
+            continue
+        un, why, info = forward(Xn)
+        if un is not None:
+            return Xn, un, info, kind
+    raise SolverFailure(f"unload: no forward solve succeeded from reference {len(history) - 1} "
+                        f"(last: {why or 'tangled mesh'})")
+
+
+def unload(scene, comm, iop_mmHg: float | None = None, tolerance_mm: float = 1e-3,
+           max_iterations: int = 30, acceleration: str = "anderson", memory: int = 5,
+           on_iteration=None, cmesh=None) -> UnloadResult:
+    """The unloaded reference of the scene's geometry (taken as measured at iop_mmHg, default
+    the scene's last load level). Raises SolverFailure if a forward solve on the measured shape
+    fails; returns converged = False after max_iterations reference updates.
+
+    on_iteration(record: dict) is called on every rank after every forward solve."""
+    from ..fem.mesh import create, with_nodes
+
+    t0 = time.perf_counter()
+    if not (np.isfinite(tolerance_mm) and tolerance_mm > 0):
+        raise InputError("--tolerance", f"must be a positive length (got {tolerance_mm!r})")
+    if not isinstance(max_iterations, int) or max_iterations < 0:
+        raise InputError("--max-iterations", f"must be an integer >= 0 (got {max_iterations!r})")
+    accel = accelerator(acceleration, memory)
+    levels = forward_levels(scene, iop_mmHg)
+    if cmesh is None:
+        cmesh = create(scene_geometry(scene), scene.resolved_mesh, comm)
+    x_meas = np.array(cmesh.grid.nodes, dtype=float)
+    surface = surface_node_mask(cmesh.grid)
+    forward = _forward_solver(scene, comm, cmesh, levels)
+    history, mismatch = [], []
     X = x_meas.copy()
     u, why, info = forward(X)
     if u is None:
         raise SolverFailure(f"forward solve on the measured geometry failed: {why}")
     step_kind = "measured"
     while True:
-        r = X + u - x_meas
-        err = np.linalg.norm(r, axis=1)
-        m = float(err[surface].max(initial=0.0))
-        mismatch.append(m)
-        record = {"forward_solve": len(history), "step": step_kind, "max_surface_mismatch_mm": m,
-                  "max_node_mismatch_mm": float(err.max(initial=0.0)), **info}
-        history.append(record)
+        err = np.linalg.norm(X + u - x_meas, axis=1)
+        mismatch.append(float(err[surface].max(initial=0.0)))
+        history.append({"forward_solve": len(history), "step": step_kind, "max_surface_mismatch_mm": mismatch[-1],
+                        "max_node_mismatch_mm": float(err.max(initial=0.0)), **info})
         if on_iteration is not None:
-            on_iteration(record)
-        if m <= tolerance_mm or len(history) > max_iterations:
+            on_iteration(history[-1])
+        if mismatch[-1] <= tolerance_mm or len(history) > max_iterations:
             break
         g = x_meas - u
         proposal, step_kind = accel.step(X.ravel(), g.ravel())
         proposal = comm.bcast(proposal.reshape(-1, 3) if comm.rank == 0 else None, root=0)
-        candidates = [(proposal, step_kind)]
-        if step_kind != "plain":
-            candidates.append((g, "plain (fallback)"))
-        candidates.append((X + 0.5 * (g - X), "half step (fallback)"))
-        for Xn, kind in candidates:
-            if tangled(Xn):
-                continue
-            un, why, info = forward(Xn)
-            if un is not None:
-                X, u, step_kind = Xn, un, kind
-                break
-        else:
-            raise SolverFailure(f"unload: no forward solve succeeded from reference {len(history) - 1} "
-                                f"(last: {why or 'tangled mesh'})")
+        X, u, info, step_kind = _next_reference(forward, cmesh.grid.hexes, X, g, proposal, step_kind, history)
         if "fallback" in step_kind:
             accel.reset()
     with_nodes(cmesh, X)
-    return UnloadResult(x_meas, X, p, levels, tolerance_mm, acceleration,
+    return UnloadResult(x_meas, X, levels[-1] if levels else 0.0, levels, tolerance_mm, acceleration,
                         converged=mismatch[-1] <= tolerance_mm, iterations=len(history) - 1,
                         mismatch_mm=mismatch, history=history, wall_s=time.perf_counter() - t0)

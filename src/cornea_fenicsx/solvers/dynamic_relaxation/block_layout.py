@@ -106,13 +106,33 @@ class BlockLayout:
         """B = blockdiag(K_II) and B⁻¹ as AIJ Mats on the layout of `like`, from the local CSR
         rows (ai, aj, av; global columns) of the tangent. A block that is not positive definite
         becomes its Gershgorin diagonal (row sums of |K|; 1 for an empty row)."""
+        B, D = self._homed_blocks(ai, aj, av)
+        valid = np.arange(self.size)[None, :] < self.tb_size[self.homed][:, None]
+        pb, ps = np.nonzero(~valid)
+        B[pb, ps, ps] = 1.0
+        _diagonal_where_indefinite(B, D, valid)
+        Binv = np.linalg.inv(B) if len(self.homed) else B.copy()
+        row_B, row_Bi = self._my_rows(B, Binv)
+        keep = np.arange(self.width)[None, :] < self.row_size[:, None]
+        n, N = like.getSizes()
+        mats = []
+        for values in (row_B[keep], row_Bi[keep]):
+            mat = PETSc.Mat().createAIJ(size=((n, N), (n, N)), comm=like.getComm(),
+                                        csr=(self._indptr, self._cols, values))
+            mat.assemble()
+            mats.append(mat)
+        return mats[0], mats[1]
+
+    def _homed_blocks(self, ai, aj, av):
+        """(B, D): the dense blocks this rank inverts, padded to `size`, and their rows' sums of
+        |K| (for the fallback); entries of blocks homed elsewhere are sent to their home."""
         comm, rank, size, s = self.comm, self.comm.rank, self.comm.size, self.size
         pat = self._pattern(ai, aj)
         vals = np.asarray(av, dtype=float)
         absrow = np.bincount(pat["rows"], weights=np.abs(vals), minlength=self.n)
         blk, pr, pc, ev = pat["blk"], pat["pr"], pat["pc"], vals[pat["inblock"]]
         rb, rp = self.row_block, self.row_pos
-        # entries (and row sums) of blocks homed elsewhere go to their home
+        got = []
         if size > 1:
             away = self.tb_home[blk] != rank
             away_rows = self.tb_home[rb] != rank
@@ -123,11 +143,9 @@ class BlockLayout:
                 out[q] = (self.tb_keys[blk[e]], pr[e], pc[e], ev[e],
                           self.tb_keys[rb[r]], rp[r], absrow[r])
             got = comm.alltoall(out)
-        else:
-            got = []
         nh = len(self.homed)
         B = np.zeros((nh, s, s))
-        D = np.zeros((nh, s))  # row sums of |K| for the fallback
+        D = np.zeros((nh, s))
         mine = self.tb_home[blk] == rank
         B[self.h_index[blk[mine]], pr[mine], pc[mine]] = ev[mine]
         mrow = self.tb_home[rb] == rank
@@ -139,51 +157,50 @@ class BlockLayout:
             hb = self.h_index[np.searchsorted(self.tb_keys, k)]
             B[hb, a, b] = v
             D[self.h_index[np.searchsorted(self.tb_keys, kr)], ar] = dr
-        valid = np.arange(s)[None, :] < self.tb_size[self.homed][:, None]
-        pb, ps = np.nonzero(~valid)
-        B[pb, ps, ps] = 1.0
-        if nh:
-            sym = 0.5 * (B + B.transpose(0, 2, 1))
-            ok = np.linalg.eigvalsh(sym)[:, 0] > 1e-12 * np.abs(sym).max(axis=(1, 2))
-            if not ok.all():
-                bad = np.nonzero(~ok)[0]
-                d = np.where(valid[bad], D[bad], 1.0)
-                d[d <= 0.0] = 1.0
-                B[bad] = 0.0
-                B[bad[:, None], np.arange(s)[None, :], np.arange(s)[None, :]] = d
-        Binv = np.linalg.inv(B) if nh else B.copy()
-        # my rows of B and B⁻¹: from my homed blocks, or sent back by their home
-        w = self.width
+        return B, D
+
+    def _my_rows(self, B, Binv):
+        """This rank's rows of B and B⁻¹ (width `width`): from its homed blocks, or sent back by
+        the home of a split block."""
+        rank, s, w = self.comm.rank, self.size, self.width
+        rb, rp = self.row_block, self.row_pos
         row_B = np.zeros((self.n, w))
         row_Bi = np.zeros((self.n, w))
         here = self.tb_home[rb] == rank
         row_B[here, :s] = B[self.h_index[rb[here]], rp[here]]
         row_Bi[here, :s] = Binv[self.h_index[rb[here]], rp[here]]
-        if size > 1:
-            back = [None] * size
-            hs = self.homed[self.tb_split[self.homed]]  # my homed split blocks
-            if len(hs):
-                t = np.concatenate([self.tb_start[b] + np.arange(self.tb_size[b]) for b in hs])
-                owner = np.searchsorted(self._ranges, self.t_gidx[t], side="right") - 1
-                for q in np.unique(owner):
-                    if q != rank:
-                        sel = t[owner == q]
-                        hb = self.h_index[self.t_block[sel]]
-                        back[q] = (self.t_gidx[sel], B[hb, self.t_pos[sel]],
-                                   Binv[hb, self.t_pos[sel]])
-            for msg in comm.alltoall(back):
-                if msg is not None:
-                    g, rB, rBi = msg
-                    loc = g - self.row_start
-                    k = min(w, rB.shape[1])
-                    row_B[loc, :k] = rB[:, :k]
-                    row_Bi[loc, :k] = rBi[:, :k]
-        keep = np.arange(w)[None, :] < self.row_size[:, None]
-        n, N = like.getSizes()
-        mats = []
-        for values in (row_B[keep], row_Bi[keep]):
-            mat = PETSc.Mat().createAIJ(size=((n, N), (n, N)), comm=like.getComm(),
-                                        csr=(self._indptr, self._cols, values))
-            mat.assemble()
-            mats.append(mat)
-        return mats[0], mats[1]
+        if self.comm.size == 1:
+            return row_B, row_Bi
+        back = [None] * self.comm.size
+        hs = self.homed[self.tb_split[self.homed]]  # my homed split blocks
+        if len(hs):
+            t = np.concatenate([self.tb_start[b] + np.arange(self.tb_size[b]) for b in hs])
+            owner = np.searchsorted(self._ranges, self.t_gidx[t], side="right") - 1
+            for q in np.unique(owner):
+                if q != rank:
+                    sel = t[owner == q]
+                    hb = self.h_index[self.t_block[sel]]
+                    back[q] = (self.t_gidx[sel], B[hb, self.t_pos[sel]], Binv[hb, self.t_pos[sel]])
+        for msg in self.comm.alltoall(back):
+            if msg is not None:
+                g, rB, rBi = msg
+                loc = g - self.row_start
+                k = min(w, rB.shape[1])
+                row_B[loc, :k] = rB[:, :k]
+                row_Bi[loc, :k] = rBi[:, :k]
+        return row_B, row_Bi
+
+
+def _diagonal_where_indefinite(B, D, valid) -> None:
+    """Replace (in place) each block that is not positive definite by its Gershgorin diagonal."""
+    if not len(B):
+        return
+    s = B.shape[1]
+    sym = 0.5 * (B + B.transpose(0, 2, 1))
+    ok = np.linalg.eigvalsh(sym)[:, 0] > 1e-12 * np.abs(sym).max(axis=(1, 2))
+    if not ok.all():
+        bad = np.nonzero(~ok)[0]
+        d = np.where(valid[bad], D[bad], 1.0)
+        d[d <= 0.0] = 1.0
+        B[bad] = 0.0
+        B[bad[:, None], np.arange(s)[None, :], np.arange(s)[None, :]] = d
