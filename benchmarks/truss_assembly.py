@@ -114,18 +114,12 @@ def bench_one(n_m: int, n_l: int, repeats: int) -> dict:
 
 
 def tangent_stages(tr, J, u, repeats: int) -> dict:
-    """Kernel / COO setValues / axpy split of add_tangent, if the assembler exposes them."""
+    """Kernel / COO setValues / axpy split of add_tangent (after a first add_tangent)."""
     out = {"kernel_s": float("nan"), "coo_set_s": float("nan"), "axpy_s": float("nan")}
-    coo = getattr(tr, "_coo", None)
+    coo = tr.coo
     if coo is None:
         return out
-    if hasattr(tr, "coo_values"):             # the assembler's own kernel -> COO values
-        values_of = tr.coo_values
-    elif hasattr(tr, "_evaluate") and hasattr(tr, "_keep"):
-        def values_of(u_local):
-            return tr._evaluate(u_local, want_tangent=True)[1].reshape(-1) * tr._keep
-    else:
-        return out
+    values_of = tr.coo_values
     out["kernel_s"] = timed(lambda: values_of(u), repeats)
     values = values_of(u)
     out["coo_set_s"] = timed(lambda: coo.setValuesCOO(values, addv=PETSc.InsertMode.INSERT_VALUES),

@@ -141,10 +141,19 @@ class TrussAssembler:
         """J += truss tangent, skipping Dirichlet rows and columns. J must be assembled."""
         if self._coo is None:
             self._setup_coo(J, bc_dofs_local)
-        _, K, _, _ = self._evaluate(u_local, want_tangent=True)
-        values = K.reshape(-1) * self._keep
-        self._coo.setValuesCOO(values, addv=PETSc.InsertMode.INSERT_VALUES)
+        self._coo.setValuesCOO(self.coo_values(u_local), addv=PETSc.InsertMode.INSERT_VALUES)
         J.axpy(1.0, self._coo, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+
+    @property
+    def coo(self):
+        """The COO matrix of the truss tangent (None before the first `add_tangent`)."""
+        return self._coo
+
+    def coo_values(self, u_local: np.ndarray) -> np.ndarray:
+        """The 6x6 tangents in COO order, zero in Dirichlet rows and columns (after the first
+        `add_tangent`, which sets the pattern)."""
+        _, K, _, _ = self._evaluate(u_local, want_tangent=True)
+        return K.reshape(-1) * self._keep
 
     def close(self) -> None:
         """Destroy the COO matrix of the tangent (built at the first `add_tangent`)."""
