@@ -1,8 +1,8 @@
 """cornea-fenicsx: the coupled multiscale model of the human cornea on FEniCSx.
 
-Layers, each importing only those to its left:
-geometry -> mesh -> microstructure / materials -> model (forms + trusses)
--> solvers -> scene / cli / output.
+Layers, one subpackage each, each importing only those to its left (docs/architecture.md):
+geometry -> constitutive -> microstructure -> fem -> solvers -> analysis -> results
+-> workflows -> cli.
 """
 
 import os
