@@ -9,8 +9,7 @@ import os
 
 # One BLAS/OpenMP thread per process unless the user says otherwise: parallelism here is MPI
 # ranks, and the BLAS calls are small (fits, dense factor blocks), so a second thread only
-# spins: numpy's lstsq of the clinical surface fit took 90 ms with 2 threads on a 2-core
-# machine with one core busy, 5 ms with 1. Must run before numpy loads OpenBLAS.
+# spins beside a busy core (docs/performance.md). Must run before numpy loads OpenBLAS.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 

@@ -1,0 +1,153 @@
+"""The PNG figures of a run, each written atomically; call on one rank. matplotlib's Agg
+backend (no screen) is selected on first use."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.clinical import ZONE_MM
+from ..analysis.optics import power_map
+from .files import atomic_write_bytes
+
+
+def save_figure(fig, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def finish_map(fig, ax, path: Path, title: str) -> None:
+    """Label an en-face map (x NT, y SI, equal axes), title it, write it atomically, close it."""
+    import matplotlib.pyplot as plt
+
+    ax.set_aspect("equal")
+    ax.set_xlabel("x, nasal-temporal (mm)")
+    ax.set_ylabel("y, superior-inferior (mm)")
+    ax.set_title(title)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def plot_iop_apex(path: Path, steps: list[dict], title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    iop = [0.0] + [s["iop_mmHg"] for s in steps]
+    apex = [0.0] + [s["apex_displacement_mm"] for s in steps]
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(apex, iop, "o-")
+    ax.set_xlabel("apex displacement (mm)")
+    ax.set_ylabel("IOP (mmHg)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def si_section(grid, displacement: np.ndarray | None):
+    """Anterior and posterior lines of the SI meridian section (x = 0): (y, z) arrays, sorted
+    by y and mirrored to y < 0 for a quarter model."""
+    n, nl = grid.params.n_meridian, grid.params.n_layers
+    ijs = grid.node_ijs
+    x = grid.nodes + (0 if displacement is None else displacement)
+    lines = {}
+    for name, s in (("anterior", nl), ("posterior", 0)):
+        sel = (2 * ijs[:, 0] == n) & (ijs[:, 2] == s)
+        y, z = x[sel, 1], x[sel, 2]
+        if grid.params.symmetry == "quarter":
+            y, z = np.concatenate([-y[::-1], y]), np.concatenate([z[::-1], z])
+        order = np.argsort(y, kind="stable")
+        lines[name] = (y[order], z[order])
+    return lines
+
+
+def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for label, disp, style in (("reference", None, "--"), (f"{iop_mmHg:g} mmHg", displacement, "-")):
+        for name, (y, z) in si_section(grid, disp).items():
+            ax.plot(y, z, style, color="k" if disp is None else "tab:red", lw=1,
+                    label=label if name == "anterior" else None)
+    ax.set_xlabel("y, superior-inferior (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_aspect("equal")
+    ax.legend(loc="lower center")
+    ax.set_title("SI meridian section")
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def plot_power_map(path, power_map, title: str, marker=None) -> None:
+    """PNG of the map with a colour bar in dioptres (0.5 D bands, steep = red, as topographers
+    draw them); `marker` (x, y) mm marks e.g. Kmax. Written atomically; call on one rank."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p = power_map.power_D
+    lo, hi = np.nanmin(p), np.nanmax(p)
+    step = max(0.5, 0.5 * np.ceil((hi - lo) / 30 / 0.5))  # at most ~30 bands
+    levels = np.arange(np.floor(lo / step) * step, hi + step, step)
+    if len(levels) < 2:
+        levels = np.array([lo - 0.5 * step, lo + 0.5 * step])
+    fig, ax = plt.subplots(figsize=(5.5, 4.6))
+    cs = ax.contourf(power_map.x_mm, power_map.y_mm, p, levels=levels, cmap="jet")
+    fig.colorbar(cs, ax=ax, label=f"{power_map.kind} power (D)")
+    if marker is not None:
+        ax.plot(*marker, "k+", ms=12, mew=2)
+    finish_map(fig, ax, path, title)
+
+
+def plot_thickness_map(path, pachymetry, title: str,
+                       zone_diameter_mm: float | None = None) -> None:
+    """PNG of the thickness map in µm (the clinical unit) with the thinnest point (of the
+    zone) marked. Written atomically (temporary file, then rename); call on one rank."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t_um = 1000.0 * pachymetry.thickness_mm
+    fig, ax = plt.subplots(figsize=(5.5, 4.6))
+    cs = ax.contourf(pachymetry.x_mm, pachymetry.y_mm, t_um, levels=20, cmap="viridis")  # nice steps
+    fig.colorbar(cs, ax=ax, label="thickness (µm)")
+    thin = pachymetry.thinnest(zone_diameter_mm)
+    ax.plot(thin.x_mm, thin.y_mm, "r+", ms=12, mew=2, label=f"thinnest {1000 * thin.thickness_mm:.1f} µm")
+    ax.legend(loc="upper right", fontsize=8)
+    finish_map(fig, ax, path, title)
+
+
+def plot_fit(path: Path, data, result) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    if data.sd_mm is not None:
+        ax.errorbar(data.apex_mm, data.iop_mmHg, xerr=data.sd_mm, fmt="o", label="data")
+    else:
+        ax.plot(data.apex_mm, data.iop_mmHg, "o", label="data")
+    ax.plot(np.r_[0, result.model_apex], np.r_[0, data.iop_mmHg], "-", label="fit")
+    ax.set_xlabel("apex displacement (mm)")
+    ax.set_ylabel("IOP (mmHg)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def plot_clinical_maps(outdir: Path, states: dict) -> None:
+    """power_{axial,tangential}_{label}.png and pachymetry_{label}.png of each clinical state
+    (`analysis.clinical.clinical_states`), Kmax marked on the tangential map."""
+    for label, (surf, thick) in states.items():
+        for kind in ("axial", "tangential"):
+            pm = power_map(surf.surface, kind, diameter_mm=ZONE_MM)
+            marker = (surf.kmax.x_mm, surf.kmax.y_mm) if kind == "tangential" else None
+            plot_power_map(outdir / f"power_{kind}_{label}.png", pm, f"{kind} power, {label}", marker)
+        plot_thickness_map(outdir / f"pachymetry_{label}.png", thick, f"thickness, {label}", ZONE_MM)

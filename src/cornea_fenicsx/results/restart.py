@@ -1,0 +1,43 @@
+"""The restart file of a run (DIR/restart.npz): what `cornea run --restart DIR` resumes from."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .files import write_npz
+
+
+@dataclass
+class RestartState:
+    """What `cornea run --restart DIR` resumes from (DIR/restart.npz)."""
+
+    scene_toml: str
+    steps: list
+    displacements: list
+    iop_mmHg: float
+    increment: float
+
+
+def write_restart(path: Path, scene_toml: str, steps, displacements, iop_mmHg, increment) -> None:
+    """DIR/restart.npz after a converged level: the scene as run, the steps and displacements so
+    far, the IOP reached and the sub-step size to go on with."""
+    write_npz(path, scene_toml=np.array(scene_toml), steps_json=np.array(json.dumps(steps)),
+              displacements=np.array(displacements), iop_mmHg=np.array(iop_mmHg),
+              increment=np.array(increment))
+
+
+def load_restart(directory: Path) -> RestartState:
+    """DIR/restart.npz, or InputError naming --restart."""
+    path = Path(directory) / "restart.npz"
+    try:
+        data = np.load(path)
+        state = RestartState(str(data["scene_toml"]), json.loads(str(data["steps_json"])),
+                             list(data["displacements"]), float(data["iop_mmHg"]), float(data["increment"]))
+    except (OSError, KeyError, ValueError) as err:
+        raise InputError("--restart", f"no usable restart file {path} ({err})") from None
+    return state
