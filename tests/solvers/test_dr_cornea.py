@@ -213,7 +213,7 @@ def test_dr_serial_equals_parallel(mass):
         model = CorneaModel(_mesh(8, "full", comm))
         solver = _dr(model, **mass)
         apex, _, records = _ramp(model, solver, levels)
-        out[name] = apex, [r.iterations for r in records], solver.dr._blocks
+        out[name] = apex, [r.iterations for r in records], solver.dr.fictitious_mass.blocks
     assert np.all(out["self"][0] > 0)
     np.testing.assert_allclose(out["world"][0], out["self"][0], rtol=1e-8)
     assert all(abs(a - b) <= 1 for a, b in zip(out["world"][1], out["self"][1]))

@@ -434,7 +434,7 @@ def test_block_mass_bound_and_lanczos():
         res = dr.solve(u, system.F.norm())
         assert res.converged, res.reason
         assert np.linalg.norm(gather(u) - u_ref) / np.linalg.norm(u_ref) < 1e-8
-        M = dense_operator(dr._block_mass[0], u)
+        M = dense_operator(dr.fictitious_mass.block[0], u)
         assert np.allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
         assert np.allclose(np.diag(M), gather(dr.mass))
         lam = np.linalg.eigvals(np.linalg.solve(M, K)).real.max() * opts.time_step**2

@@ -1,5 +1,5 @@
-"""Dynamic relaxation (MODEL.md §6, paper §2.4.4): options, the block layout of the block mass,
-the CFL mass, the generic solver on PETSc vectors and its load-step adapter."""
+"""Dynamic relaxation (MODEL.md §6, paper §2.4.4): options, the fictitious mass (its block
+layout, the CFL mass), the generic solver on PETSc vectors and its load-step adapter."""
 
 from ...exports import lazy_exports
 
@@ -7,6 +7,7 @@ __getattr__, __dir__, __all__ = lazy_exports(__name__, {
     "DynamicRelaxationOptions": "options",
     "BlockLayout": "block_layout",
     "cfl_mass_vector": "cfl",
-    "DynamicRelaxation": "solver", "DRResult": "solver", "NonFiniteTangent": "solver",
+    "FictitiousMass": "mass", "NonFiniteTangent": "mass",
+    "DynamicRelaxation": "solver", "DRResult": "solver",
     "RelaxationStepSolver": "step_solver",
 })

@@ -18,50 +18,11 @@ The solver is generic: it knows only two callbacks,
   It is used only for the masses built from it ("gershgorin", "block") and their Lanczos
   scaling; the solver calls ``K.zeroEntries()`` before and ``K.assemble()`` after it.
 
-Fictitious mass (``options.mass``)
-----------------------------------
-``"gershgorin"``  m_ii = safety · (Δt²/4) · Σ_j |K_ij|, from the local CSR rows of the tangent
-    (petsc4py does not wrap MatGetRowSumAbs). By Gershgorin's theorem every eigenvalue λ of
-    M⁻¹K then satisfies λΔt² ≤ 4/safety < 4, the stability limit of the scheme above (its
-    characteristic polynomial z² − (1 + a − bλ) z + a, a = (2 − cΔt)/(2 + cΔt),
-    b = 2Δt²/(2 + cΔt), has |z| ≤ 1 iff λΔt² ≤ 4, for any 0 ≤ cΔt < 2). Since M ∝ Δt², the
-    iterates do not depend on Δt at all: Δt = 1 is the natural choice. Rows that are entirely
-    zero get the largest mass of the system (their residual should be zero anyway).
-``"block"``  a block-diagonal mass, the tangent's own diagonal blocks scaled by one number:
-    M = s B, B = blockdiag(K_II) over the caller's blocks I (``mass_blocks``: a global block id
-    per local dof; a block may span ranks: its home rank gathers, inverts and sends back its
-    rows, so M is the same on any partition), s = safety · (Δt²/4) · ‖B⁻¹K‖_∞ (computed as the
-    largest row sum of |B⁻¹K| from a MatMatMult, max over ranks).
-    Since ρ(B⁻¹K) ≤ ‖B⁻¹K‖_∞, again λΔt² ≤ 4/safety for every eigenvalue of M⁻¹K — the same
-    guarantee as Gershgorin's, of which this is the block form (with 1×1 blocks it is the Jacobi
-    diagonal under one scale factor). Worth it when whole blocks of dofs are stiffly coupled:
-    the cornea adapter uses the node columns through the thickness, where the thin, nearly
-    incompressible shell is stiffest, and the condition number of M⁻¹K drops ~10×
-    (docs/dynamic-relaxation.md). A block that is not positive definite (a state past a
-    material instability) falls back to its Gershgorin diagonal. M and M⁻¹ are block-diagonal
-    AIJ Mats on the vectors' layout (one MatMult each per iteration); ``mass`` holds the
-    diagonal of M for inspection. The ∞-norm bound is safe but loose (on the cornea it puts
-    λ_maxΔt² near 0.6, not 3.6): use it with ``mass_scale = "lanczos"``.
-``"cfl"``  the caller's lumped mass (the paper's rule ρ_e = E_e Δt²/h_e², row-lumped), given as
-    ``cfl_mass``: either a Vec (fixed; refreshes are no-ops) or a callable ``cfl_mass(u, m)``
-    that fills the Vec ``m`` (called at the start of each solve and at every refresh). Its
-    entries must be positive; its stability is the caller's responsibility.
-
-Mass scale (``options.mass_scale``)
------------------------------------
-``"bound"``    the masses above as they are: stable by a norm bound, whatever the spectrum.
-``"lanczos"``  after each assembly of a tangent-based mass M₀ (Gershgorin, or the bare blocks
-    B for "block"), ``lanczos_steps`` Lanczos steps on M₀⁻¹K (self-adjoint in the M₀ inner
-    product; one tangent product each, started from the sign pattern of the residual: rough,
-    zero on Dirichlet rows, the same on any partition) estimate θ ≈ λ_max(M₀⁻¹K) from below,
-    and the mass becomes M = c M₀ with c = safety · (Δt²/4) · θ, so that λ_max(M⁻¹K)Δt² ≈
-    4/safety: the heaviest stable mass becomes the lightest one, and the slow modes, whose
-    ω₀Δt sets the iteration count, speed up by 1/√c. For "gershgorin" c ≤ 1 (never heavier
-    than the rigorous mass). Ritz values converge to λ_max from below, and fast for the top of
-    the spectrum; the safety factor covers the small remaining gap, and the on-growth rule (a)
-    below catches what it does not: when it fires, the Rayleigh quotient ω² it saw times the
-    current c is a lower bound of λ_max(M₀⁻¹K), and c never drops below the c that puts it at
-    the bound again. ``mass_scale = "lanczos"`` with mass="cfl" is rejected.
+Fictitious mass
+---------------
+``options.mass`` ("gershgorin" | "block" | "cfl") and ``options.mass_scale`` ("bound" |
+"lanczos") choose M; the rules, and why each keeps the scheme stable, are in `mass.py`
+(:class:`FictitiousMass`, which owns M and M⁻¹).
 
 The mass is (re)computed at the start of every ``solve`` (the stiffness changes between load
 steps; ``mass_per_solve = false`` keeps the previous solve's mass instead and relies on the
@@ -98,8 +59,9 @@ Termination
 Converged when ‖R‖₂ ≤ max(rtol · ‖F‖₂, atol), Euclidean norms over all dofs, with ‖F‖₂
 (``force_norm``) supplied by the caller to each solve. Diverged (``converged=False``, reason
 starting with "diverged") when ‖R‖₂ is NaN/inf or exceeds ``divergence_factor`` × ‖R⁰‖₂;
-``"max_iterations"`` when the limit is hit. On every failure ``u`` is restored to its value at
-entry (the caller's last converged state).
+``"max_iterations"`` when the limit is hit; "stagnated: ..." and "converging too slowly: ..."
+earlier, when it is clear that it would be (``stagnation_iterations``, options.py). On every
+failure ``u`` is restored to its value at entry (the caller's last converged state).
 """
 
 from __future__ import annotations
@@ -110,22 +72,14 @@ from typing import Callable, Optional, Union
 
 import numpy as np
 
-from mpi4py import MPI
 from petsc4py import PETSc
 
 from ...errors import InputError
-from .block_layout import BlockLayout, check_block_ids
+from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
 from .options import DynamicRelaxationOptions
 
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
-TangentFn = Callable[[PETSc.Vec, PETSc.Mat], None]
-MassFn = Callable[[PETSc.Vec, PETSc.Vec], None]
 MonitorFn = Callable[[int, float, float, float], None]
-
-
-
-class NonFiniteTangent(ArithmeticError):
-    """The tangent (for the mass) holds NaN/Inf; raised collectively, ends the solve."""
 
 
 @dataclass
@@ -160,6 +114,58 @@ class DRResult:
         return self.omega_history[-1] if self.omega_history else float("nan")
 
 
+@dataclass
+class _SolveState:
+    """The loop locals of one solve. ``u`` is the caller's Vec (updated in place); the work
+    vectors are the solve's own (``destroy()`` them)."""
+
+    # fixed for the solve by the options and force_norm
+    u: PETSc.Vec
+    dt: float
+    tol: float               # converged when ‖R‖₂ ≤ tol
+    interval: Optional[int]  # mass_refresh="every:N": N
+    on_growth: bool          # mass_refresh="on-growth"
+    kinetic: bool            # damping="kinetic"
+    bound: float             # rule (a): refresh when ω₀²Δt² exceeds it
+    rate_window: int         # iterations between two rate tests ("converging too slowly")
+    # work vectors
+    u_entry: PETSc.Vec = field(init=False)  # u at entry, restored on failure
+    r: PETSc.Vec = field(init=False)        # residual T − F at the current u
+    r_prev: PETSc.Vec = field(init=False)   # residual of the previous iterate
+    acc: PETSc.Vec = field(init=False)      # M⁻¹R = −M⁻¹ r
+    v: PETSc.Vec = field(init=False)        # v^{n−½}
+    v_new: PETSc.Vec = field(init=False)    # v^{n+½} (kinetic damping)
+    work: PETSc.Vec = field(init=False)
+    # the iterate
+    it: int = 0
+    rnorm: float = float("nan")
+    omega: float = float("nan")  # the last Rayleigh-quotient ω₀
+    ke: float = 0.0              # ½ vᵀMv of v^{n−½}, in the current mass
+    restart: bool = True         # next step starts from rest (first step, after a kinetic reset)
+    # reference norms of the exit and refresh tests
+    r0: float = float("nan")         # ‖R⁰‖₂ (divergence)
+    r_ref: float = float("nan")      # ‖R‖₂ at the last mass assembly (rule (b))
+    best: float = float("nan")       # best ‖R‖₂ so far, 10 % steps (stagnation) ...
+    best_it: int = 0                 # ... reached at this iteration
+    rate_best: float = float("nan")  # best ‖R‖₂ at the last rate test ...
+    rate_it: int = 0                 # ... done at this iteration
+    # for the DRResult
+    assemblies: int = 0
+    resets: int = 0
+    res_hist: list = field(default_factory=list)
+    ke_hist: list = field(default_factory=list)
+    om_hist: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self.u_entry = self.u.copy()
+        self.r, self.r_prev, self.acc, self.v, self.v_new, self.work = (
+            self.u.duplicate() for _ in range(6))
+
+    def destroy(self) -> None:
+        for x in (self.u_entry, self.r, self.r_prev, self.acc, self.v, self.v_new, self.work):
+            x.destroy()
+
+
 class DynamicRelaxation:
     """Dynamic-relaxation solver on PETSc vectors (see the module docstring).
 
@@ -175,210 +181,31 @@ class DynamicRelaxation:
                      (owned) dof; dofs with one id form one block, on whatever ranks they are.
     """
 
-    def __init__(
-        self,
-        residual: ResidualFn,
-        tangent: Optional[TangentFn],
-        options: DynamicRelaxationOptions,
-        comm,
-        cfl_mass: Union[PETSc.Vec, MassFn, None] = None,
-        monitor: Optional[MonitorFn] = None,
-        tangent_matrix: Optional[PETSc.Mat] = None,
-        mass_blocks: Optional[np.ndarray] = None,
-    ):
+    def __init__(self, residual: ResidualFn, tangent: Optional[TangentFn],
+                 options: DynamicRelaxationOptions, comm,
+                 cfl_mass: Union[PETSc.Vec, MassFn, None] = None,
+                 monitor: Optional[MonitorFn] = None,
+                 tangent_matrix: Optional[PETSc.Mat] = None,
+                 mass_blocks: Optional[np.ndarray] = None):
         if not isinstance(options, DynamicRelaxationOptions):
             raise InputError("options", "a DynamicRelaxationOptions")
-        if options.mass in ("gershgorin", "block"):
-            if tangent is None or tangent_matrix is None:
-                raise InputError("tangent", f'mass="{options.mass}" needs tangent and tangent_matrix')
-            if options.mass == "block" and mass_blocks is None:
-                raise InputError("mass_blocks", 'mass="block" needs a block id per local dof')
-        elif cfl_mass is None:
-            raise InputError("cfl_mass", 'mass="cfl" needs a Vec or a callable cfl_mass(u, m)')
-        self.residual = residual
-        self.tangent = tangent
-        self.options = options
-        self.comm = comm
-        self.cfl_mass = cfl_mass
-        self.monitor = monitor
-        self.K = tangent_matrix
-        self.mass: Optional[PETSc.Vec] = None  # the fictitious lumped mass of the last solve
-        self._inv_mass: Optional[PETSc.Vec] = None
-        self._block_ids = None if mass_blocks is None else check_block_ids(mass_blocks)
-        self._blocks = None  # the BlockLayout, built at the first assembly (needs the layout)
-        self._block_mass = None  # (M, M⁻¹) as block-diagonal PETSc Mats, for mass="block"
-        self._scale = 1.0        # mass_scale="lanczos": the factor c of the last assembly
-        self._scale_floor = 0.0  # ... and a lower bound for it learnt from instabilities
-        self._mass_ready = False  # a complete mass from an earlier solve exists
+        self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
+        self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm
+        self.cfl_mass, self.monitor, self.K = cfl_mass, monitor, tangent_matrix
 
-    # -- mass ------------------------------------------------------------------------------
-    def _tangent_csr(self, u: PETSc.Vec):
-        """The tangent at u as local CSR arrays; NonFiniteTangent on every rank if any rank's
-        has a NaN/Inf (a collapsed element: the mass cannot be built, the solve has failed)."""
-        K = self.K
-        K.zeroEntries()
-        self.tangent(u, K)
-        K.assemble()
-        ai, aj, av = K.getValuesCSR()
-        comm = K.getComm().tompi4py()
-        if comm.allreduce(not bool(np.isfinite(av).all()), op=MPI.LOR):
-            raise NonFiniteTangent("tangent is not finite")
-        return ai, aj, av
+    @property
+    def mass(self) -> Optional[PETSc.Vec]:
+        """The diagonal of the fictitious mass of the last solve (None before the first)."""
+        return self._mass.diag
 
-    def _assemble_mass(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
-        """The mass at u; r = residual at u (the start of the Lanczos estimate)."""
-        self._mass_ready = False
-        self._assemble_mass_now(u, r)
-        self._mass_ready = True
-
-    def _assemble_mass_now(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
-        o = self.options
-        lanczos = o.mass_scale == "lanczos" and o.mass != "cfl"
-        self._assemble_rigorous_mass(u, bound=not lanczos)
-        self._scale = 1.0
-        if not lanczos:
-            return
-        lam = self._lanczos_lambda_max(r)
-        if lam is None or not lam > 0:  # e.g. r = 0: keep (or make) the rigorous mass
-            if o.mass == "block":
-                self._assemble_rigorous_mass(u, bound=True)
-            return
-        c = max(o.safety * o.time_step**2 / 4.0 * lam, self._scale_floor)
-        if o.mass == "gershgorin":
-            c = min(c, 1.0)  # the Gershgorin mass is rigorous: never heavier than it
-        if c != 1.0:
-            self._scale = c
-            if self._block_mass is not None:
-                self._block_mass[0].scale(c)
-                self._block_mass[1].scale(1.0 / c)
-            else:
-                self._inv_mass.scale(1.0 / c)
-            self.mass.scale(c)
-
-    def _lanczos_lambda_max(self, r: PETSc.Vec) -> Optional[float]:
-        """Largest Ritz value of M⁻¹K (self-adjoint in the M inner product) after
-        ``lanczos_steps`` Lanczos steps, K the tangent just assembled. The start vector is the
-        sign pattern of the residual: zero on the Dirichlet rows (so their trivial modes stay
-        out), rough (so the stiff modes are in it) and independent of the partition."""
-        q = r.duplicate()
-        q.setArray(np.sign(r.getArray(readonly=True)))
-        q_prev, z, y, mz = q.duplicate(), q.duplicate(), q.duplicate(), q.duplicate()
-        try:
-            self._mass_times(q, mz)
-            b0 = q.dot(mz)
-            if not b0 > 0:
-                return None
-            q.scale(1.0 / math.sqrt(b0))
-            alphas, betas = [], []
-            beta = 0.0
-            for j in range(self.options.lanczos_steps):
-                self.K.mult(q, z)
-                alpha = q.dot(z)
-                self._inverse_mass_times(z, y)
-                y.axpy(-alpha, q)
-                if j:
-                    y.axpy(-beta, q_prev)
-                self._mass_times(y, mz)
-                alphas.append(alpha)
-                beta = math.sqrt(max(y.dot(mz), 0.0))
-                if not math.isfinite(beta) or beta <= 1e-12 * abs(alpha):
-                    break
-                betas.append(beta)
-                q_prev, q = q, q_prev
-                y.copy(q)
-                q.scale(1.0 / beta)
-            n = len(alphas)
-            T = np.diag(alphas) + np.diag(betas[: n - 1], 1) + np.diag(betas[: n - 1], -1)
-            lam = float(np.linalg.eigvalsh(T)[-1])
-            return lam if math.isfinite(lam) else None
-        finally:
-            for x in (q, q_prev, z, y, mz):
-                x.destroy()
-
-    def _assemble_rigorous_mass(self, u: PETSc.Vec, bound: bool = True) -> None:
-        """The mass of the rule; for "block" with bound=False the bare blocks (M = B)."""
-        o = self.options
-        m = self.mass
-        if o.mass == "block":
-            K = self.K
-            ai, aj, av = self._tangent_csr(u)
-            if len(ai) - 1 != m.getLocalSize() or len(self._block_ids) != m.getLocalSize():
-                raise InputError("mass_blocks", "one block id per local dof of the vectors")
-            if self._blocks is None or self._blocks.n != m.getLocalSize():
-                self._blocks = BlockLayout(self._block_ids, m.getComm().tompi4py(),
-                                            m.getOwnershipRange()[0])
-            self._destroy_block_mass()
-            Bmat, Binv = self._blocks.matrices(ai, aj, av, m)
-            scale = 1.0  # M = B, scaled by the Lanczos estimate in _assemble_mass
-            if bound:  # s = safety (Δt²/4) ‖B⁻¹K‖_∞
-                C = Binv.matMult(K)
-                ci, _, cv = C.getValuesCSR()
-                rows = np.repeat(np.arange(len(ci) - 1), np.diff(ci))
-                sums = np.bincount(rows, weights=np.abs(cv), minlength=len(ci) - 1)
-                C.destroy()
-                norm = m.getComm().tompi4py().allreduce(float(sums.max()) if len(sums) else 0.0,
-                                                        op=MPI.MAX)
-                scale = o.safety * o.time_step**2 / 4.0 * (norm if norm > 0 else 1.0)
-                Bmat.scale(scale)
-                Binv.scale(1.0 / scale)
-            self._block_mass = (Bmat, Binv)
-            Bmat.getDiagonal(m)
-            self._inv_mass.set(0.0)  # not used: M⁻¹ is applied by blocks
-            return
-        if o.mass == "gershgorin":
-            ai, _, av = self._tangent_csr(u)
-            nloc = len(ai) - 1
-            if nloc != m.getLocalSize():
-                raise InputError("tangent_matrix", "row layout equal to the vector layout")
-            counts = np.diff(ai)
-            rows = np.repeat(np.arange(nloc), counts)
-            sums = np.bincount(rows, weights=np.abs(av), minlength=nloc)
-            scale = o.safety * o.time_step**2 / 4.0
-            arr = scale * sums
-            m.setArray(arr)
-            mmax = m.max()[1]  # collective: every rank calls it
-            zero = sums <= 0.0
-            if zero.any():
-                arr[zero] = mmax if mmax > 0 else 1.0
-                m.setArray(arr)
-        else:
-            if callable(self.cfl_mass) and not isinstance(self.cfl_mass, PETSc.Vec):
-                self.cfl_mass(u, m)
-            else:
-                self.cfl_mass.copy(m)
-            if not m.min()[1] > 0:
-                raise InputError("cfl_mass", "entries > 0")
-        self._inv_mass.set(1.0)
-        self._inv_mass.pointwiseDivide(self._inv_mass, m)
-
-    def _inverse_mass_times(self, r: PETSc.Vec, out: PETSc.Vec) -> None:
-        """out = M⁻¹ r."""
-        if self._block_mass is None:
-            out.pointwiseMult(self._inv_mass, r)
-        else:
-            self._block_mass[1].mult(r, out)
-
-    def _mass_times(self, x: PETSc.Vec, out: PETSc.Vec) -> None:
-        """out = M x."""
-        if self._block_mass is None:
-            out.pointwiseMult(self.mass, x)
-        else:
-            self._block_mass[0].mult(x, out)
-
-    def _destroy_block_mass(self) -> None:
-        if self._block_mass is not None:
-            for mat in self._block_mass:
-                mat.destroy()
-            self._block_mass = None
+    @property
+    def fictitious_mass(self) -> FictitiousMass:
+        """The mass object (its `block`: (M, M⁻¹) for mass="block"; `blocks`: its BlockLayout)."""
+        return self._mass
 
     def close(self) -> None:
         """Destroy the mass vectors and matrices (the caller's tangent matrix stays theirs)."""
-        self._destroy_block_mass()
-        for vec in (self.mass, self._inv_mass):
-            if vec is not None:
-                vec.destroy()
-        self.mass = self._inv_mass = None
-        self._mass_ready = False
+        self._mass.close()
 
     # -- solve -----------------------------------------------------------------------------
     def solve(self, u: PETSc.Vec, force_norm: float) -> DRResult:
@@ -389,183 +216,191 @@ class DynamicRelaxation:
         if not (isinstance(force_norm, (int, float, np.floating)) and math.isfinite(force_norm)
                 and force_norm >= 0):
             raise InputError("force_norm", "a finite number >= 0")
-        o = self.options
-        dt = o.time_step
-        tol = max(o.rtol * float(force_norm), o.atol)
-        interval = o.refresh_interval
-        on_growth = o.mass_refresh == "on-growth"
-        kinetic = o.damping == "kinetic"
-        # rule (a): the Gershgorin bound on ω²Δt² at the last assembly; for a caller's CFL mass
-        # there is no bound, so only the stability limit itself (4) is used.
-        bound = 4.0 / o.safety if o.mass in ("gershgorin", "block") else 4.0
-
-        reuse = not o.mass_per_solve and self._mass_ready
-        if self.mass is None or self.mass.getSizes() != u.getSizes():
-            self.mass = u.duplicate()
-            self._inv_mass = u.duplicate()
-            self._destroy_block_mass()
-            reuse = False
-        u_entry = u.copy()
-        r = u.duplicate()        # residual T − F at the current u
-        r_prev = u.duplicate()   # residual of the previous iterate
-        acc = u.duplicate()      # M⁻¹R = −M⁻¹ r
-        v = u.duplicate()        # v^{n−½}
-        v_new = u.duplicate()    # v^{n+½}
-        work = u.duplicate()
-
-        def kinetic_energy(x: PETSc.Vec) -> float:
-            self._mass_times(x, work)
-            return 0.5 * x.dot(work)
-
-        it, assemblies, resets, rnorm = 0, 0, 0, float("nan")
-        res_hist: list = []
-        ke_hist: list = []
-        om_hist: list = []
+        reuse = self._mass.fit(u) and not self.options.mass_per_solve and self._mass.ready
+        s = self._new_state(u, force_norm)
         try:
-            self.residual(u, r)
-            rnorm = r.norm()
-            res_hist.append(rnorm)
-            if not reuse:
-                self._assemble_mass(u, r)
-                assemblies = 1
-            r0 = rnorm
-            r_ref = rnorm
-            omega = float("nan")
-            ke = 0.0
-            restart = True
-            reason = None
-            best, best_it = rnorm, 0
-            rate_window = max(1000, o.stagnation_iterations // 5)
-            rate_it, rate_best = 0, rnorm
-            if self.monitor is not None:
-                self.monitor(it, rnorm, ke, omega)
-
-            while True:
-                if not math.isfinite(rnorm):
-                    reason = "diverged: residual norm is not finite"
-                    break
-                if rnorm > o.divergence_factor * r0:
-                    reason = f"diverged: residual norm grew by more than {o.divergence_factor:g}x"
-                    break
-                if rnorm <= tol:
-                    reason = "converged"
-                    break
-                if it >= o.max_iterations:
-                    reason = "max_iterations"
-                    break
-                if rnorm < 0.9 * best:
-                    best, best_it = rnorm, it
-                elif it - best_it >= o.stagnation_iterations:
-                    reason = (f"stagnated: ||R|| fell by less than 10 % in "
-                              f"{o.stagnation_iterations} iterations")
-                    break
-                if it - rate_it >= rate_window:
-                    needed = _iterations_needed(rate_best, min(best, rnorm), it - rate_it, tol)
-                    if it + needed > o.max_iterations:
-                        reason = (f"converging too slowly: ~{needed:.3g} more iterations needed "
-                                  f"at the rate of the last {it - rate_it} (max_iterations {o.max_iterations})")
-                        break
-                    rate_it, rate_best = it, min(best, rnorm)
-
-                self._inverse_mass_times(r, acc)
-                acc.scale(-1.0)
-                if restart:
-                    # v^{½} = (Δt/2) M⁻¹R: a start from rest at the current u.
-                    v.set(0.0)
-                    v.axpy(0.5 * dt, acc)
-                    ke = kinetic_energy(v)
-                    ke_hist.append(ke)
-                    restart = False
-                else:
-                    # Oakley–Knight modified Rayleigh quotient, Δu = Δt v^{n−½}.
-                    work.waxpy(-1.0, r_prev, r)
-                    num = dt * v.dot(work)
-                    den = 2.0 * dt * dt * ke  # Δuᵀ M Δu = Δt² vᵀMv
-                    if den > 0.0 and math.isfinite(num):
-                        omega = math.sqrt(max(num / den, 0.0))
-                        om_hist.append(omega)
-                        if on_growth and (omega * dt) ** 2 > bound:
-                            # the mass no longer bounds the stiffness along Δu: ω²·c is a lower
-                            # bound of λ_max(M_rigorous⁻¹K), keep the next scale above it
-                            self._scale_floor = max(
-                                self._scale_floor, self._scale * (omega * dt) ** 2 * o.safety / 4.0)
-                            self._assemble_mass(u, r)
-                            assemblies += 1
-                            r_ref = rnorm
-                            self._inverse_mass_times(r, acc)
-                            acc.scale(-1.0)
-                    if kinetic:
-                        v_new.waxpy(dt, acc, v)
-                        ke_new = kinetic_energy(v_new)
-                        ke_hist.append(ke_new)
-                        if ke_new < ke:
-                            # Peak at t^{n−½}: u_peak = u^n − ½Δt v^{n−½}; restart from rest there.
-                            u.axpy(-0.5 * dt, v)
-                            resets += 1
-                            restart = True
-                            r, r_prev = r_prev, r
-                            it += 1
-                            self.residual(u, r)
-                            rnorm = r.norm()
-                            res_hist.append(rnorm)
-                            if self.monitor is not None:
-                                self.monitor(it, rnorm, 0.0, omega)
-                            continue
-                        v, v_new = v_new, v
-                        ke = ke_new
-                    else:
-                        cdt = 2.0 * omega * dt if math.isfinite(omega) else 0.0
-                        cdt = min(cdt, o.damping_limit)
-                        v.axpby(2.0 * dt / (2.0 + cdt), (2.0 - cdt) / (2.0 + cdt), acc)
-                        ke = kinetic_energy(v)
-                        ke_hist.append(ke)
-
-                u.axpy(dt, v)
-                r, r_prev = r_prev, r
-                it += 1
-                self.residual(u, r)
-                rnorm = r.norm()
-                res_hist.append(rnorm)
-                if self.monitor is not None:
-                    self.monitor(it, rnorm, ke, omega)
-
-                refresh = False
-                if interval is not None and it % interval == 0:
-                    refresh = True
-                elif on_growth and rnorm > o.refresh_growth * r_ref:
-                    refresh = True
-                if not math.isfinite(rnorm) or rnorm <= tol:
-                    refresh = False  # diverged or converged: stop at the top of the loop
-                if refresh:
-                    self._assemble_mass(u, r)
-                    assemblies += 1
-                    r_ref = rnorm
-                    ke = kinetic_energy(v)  # KE of v^{n−½} in the new mass (Rayleigh denominator)
-
-        except NonFiniteTangent as err:  # collective: every rank got here
-            reason = f"diverged: {err} (no mass can be built from it)"
+            return self._finish(s, self._relax(s, reuse))
         except BaseException:
-            u_entry.copy(u)  # a callback raised: give the caller its state back
+            s.u_entry.copy(u)  # a callback raised: give the caller its state back
             raise
+        finally:
+            s.destroy()
 
+    def _new_state(self, u: PETSc.Vec, force_norm: float) -> _SolveState:
+        """The loop state: the settings the options imply for this solve, fresh work vectors."""
+        o = self.options
+        return _SolveState(
+            u=u, dt=o.time_step, tol=max(o.rtol * float(force_norm), o.atol),
+            interval=o.refresh_interval, on_growth=o.mass_refresh == "on-growth",
+            kinetic=o.damping == "kinetic", bound=self._mass.stability_bound,
+            rate_window=max(1000, o.stagnation_iterations // 5))
+
+    def _relax(self, s: _SolveState, reuse: bool) -> str:
+        """Iterate from u to an exit; its reason."""
+        try:
+            self._start(s, reuse)
+            while (reason := self._exit_reason(s)) is None:
+                self._step(s)
+            return reason
+        except NonFiniteTangent as err:  # collective: every rank got here
+            return f"diverged: {err} (no mass can be built from it)"
+
+    def _start(self, s: _SolveState, reuse: bool) -> None:
+        """The initial residual, the mass (unless the last solve's is reused), the references."""
+        self.residual(s.u, s.r)
+        s.rnorm = s.r.norm()
+        s.res_hist.append(s.rnorm)
+        if not reuse:
+            self._mass.assemble(s.u, s.r)
+            s.assemblies = 1
+        s.r0 = s.r_ref = s.best = s.rate_best = s.rnorm
+        if self.monitor is not None:
+            self.monitor(s.it, s.rnorm, s.ke, s.omega)
+
+    def _finish(self, s: _SolveState, reason: str) -> DRResult:
+        """Restore u on failure; the result."""
         converged = reason == "converged"
         if not converged:
-            u_entry.copy(u)
-            self._mass_ready = False  # mass_per_solve=false: do not retry with a suspect mass
-        for x in (u_entry, r, r_prev, acc, v, v_new, work):
-            x.destroy()
-        return DRResult(
-            converged=converged,
-            reason=reason,
-            iterations=it,
-            residual_norm=rnorm,
-            residual_history=res_hist,
-            kinetic_energy_history=ke_hist,
-            omega_history=om_hist,
-            mass_assemblies=assemblies,
-            kinetic_resets=resets,
-            mass_scale=self._scale,
-        )
+            s.u_entry.copy(s.u)
+            self._mass.ready = False  # mass_per_solve=false: do not retry with a suspect mass
+        return DRResult(converged=converged, reason=reason, iterations=s.it, residual_norm=s.rnorm,
+                        residual_history=s.res_hist, kinetic_energy_history=s.ke_hist,
+                        omega_history=s.om_hist, mass_assemblies=s.assemblies,
+                        kinetic_resets=s.resets, mass_scale=self._mass.scale)
+
+    # -- the exits -------------------------------------------------------------------------
+    def _exit_reason(self, s: _SolveState) -> Optional[str]:
+        """Why the loop stops at the current iterate, or None to go on."""
+        o = self.options
+        if not math.isfinite(s.rnorm):
+            return "diverged: residual norm is not finite"
+        if s.rnorm > o.divergence_factor * s.r0:
+            return f"diverged: residual norm grew by more than {o.divergence_factor:g}x"
+        if s.rnorm <= s.tol:
+            return "converged"
+        if s.it >= o.max_iterations:
+            return "max_iterations"
+        return self._give_up_reason(s)
+
+    def _give_up_reason(self, s: _SolveState) -> Optional[str]:
+        """Fail early rather than at max_iterations: when the best ‖R‖₂ has not fallen by 10 %
+        for stagnation_iterations, or (every rate_window iterations) when its rate since the
+        last test predicts an overrun. Updates the references of both tests."""
+        o = self.options
+        if s.rnorm < 0.9 * s.best:
+            s.best, s.best_it = s.rnorm, s.it
+        elif s.it - s.best_it >= o.stagnation_iterations:
+            return (f"stagnated: ||R|| fell by less than 10 % in "
+                    f"{o.stagnation_iterations} iterations")
+        if s.it - s.rate_it < s.rate_window:
+            return None
+        needed = _iterations_needed(s.rate_best, min(s.best, s.rnorm), s.it - s.rate_it, s.tol)
+        if s.it + needed > o.max_iterations:
+            return (f"converging too slowly: ~{needed:.3g} more iterations needed "
+                    f"at the rate of the last {s.it - s.rate_it} (max_iterations {o.max_iterations})")
+        s.rate_it, s.rate_best = s.it, min(s.best, s.rnorm)
+        return None
+
+    # -- one iteration ---------------------------------------------------------------------
+    def _step(self, s: _SolveState) -> None:
+        """v^{n+½}, then u^{n+1} = u^n + Δt v^{n+½}, its residual and the refresh rules — unless
+        a kinetic reset moved u back to the energy peak instead (itself an iteration)."""
+        self._acceleration(s)
+        if s.restart:
+            self._start_from_rest(s)
+        else:
+            self._rayleigh_quotient(s)
+            if s.kinetic:
+                if self._kinetic_step(s):
+                    return
+            else:
+                self._damped_step(s)
+        s.u.axpy(s.dt, s.v)
+        self._evaluate(s, s.ke)
+        if self._refresh_due(s):
+            self._reassemble_mass(s)
+            # KE of v^{n−½} in the new mass: the next Rayleigh quotient's denominator
+            s.ke = self._mass.kinetic_energy(s.v, s.work)
+
+    def _acceleration(self, s: _SolveState) -> None:
+        """acc = M⁻¹R = −M⁻¹ r."""
+        self._mass.apply_inverse(s.r, s.acc)
+        s.acc.scale(-1.0)
+
+    def _start_from_rest(self, s: _SolveState) -> None:
+        """v^{½} = (Δt/2) M⁻¹R: a start from rest at the current u."""
+        s.v.set(0.0)
+        s.v.axpy(0.5 * s.dt, s.acc)
+        s.ke = self._mass.kinetic_energy(s.v, s.work)
+        s.ke_hist.append(s.ke)
+        s.restart = False
+
+    def _rayleigh_quotient(self, s: _SolveState) -> None:
+        """ω₀ from the Oakley–Knight modified Rayleigh quotient, Δu = Δt v^{n−½}; then
+        on-growth rule (a)."""
+        dt = s.dt
+        s.work.waxpy(-1.0, s.r_prev, s.r)
+        num = dt * s.v.dot(s.work)
+        den = 2.0 * dt * dt * s.ke  # Δuᵀ M Δu = Δt² vᵀMv
+        if not (den > 0.0 and math.isfinite(num)):
+            return
+        s.omega = math.sqrt(max(num / den, 0.0))
+        s.om_hist.append(s.omega)
+        if s.on_growth and (s.omega * dt) ** 2 > s.bound:
+            # the mass no longer bounds the stiffness along Δu: ω²·c is a lower bound of
+            # λ_max(M_rigorous⁻¹K), keep the next scale above it; this step needs the new M
+            self._mass.raise_scale_floor((s.omega * dt) ** 2)
+            self._reassemble_mass(s)
+            self._acceleration(s)
+
+    def _damped_step(self, s: _SolveState) -> None:
+        """v^{n+½} with Rayleigh damping c = 2ω₀ (none before the first estimate)."""
+        cdt = 2.0 * s.omega * s.dt if math.isfinite(s.omega) else 0.0
+        cdt = min(cdt, self.options.damping_limit)
+        s.v.axpby(2.0 * s.dt / (2.0 + cdt), (2.0 - cdt) / (2.0 + cdt), s.acc)
+        s.ke = self._mass.kinetic_energy(s.v, s.work)
+        s.ke_hist.append(s.ke)
+
+    def _kinetic_step(self, s: _SolveState) -> bool:
+        """Undamped v^{n+½}. If its kinetic energy fell, the peak was at t^{n−½}: move u back
+        there, u_peak = u^n − ½Δt v^{n−½}, evaluate it and restart from rest; True then."""
+        s.v_new.waxpy(s.dt, s.acc, s.v)
+        ke_new = self._mass.kinetic_energy(s.v_new, s.work)
+        s.ke_hist.append(ke_new)
+        if ke_new < s.ke:
+            s.u.axpy(-0.5 * s.dt, s.v)
+            s.resets += 1
+            s.restart = True
+            self._evaluate(s, 0.0)
+            return True
+        s.v, s.v_new = s.v_new, s.v
+        s.ke = ke_new
+        return False
+
+    def _evaluate(self, s: _SolveState, ke_shown: float) -> None:
+        """The residual at the new u: one iteration (the monitor is shown ke_shown)."""
+        s.r, s.r_prev = s.r_prev, s.r
+        s.it += 1
+        self.residual(s.u, s.r)
+        s.rnorm = s.r.norm()
+        s.res_hist.append(s.rnorm)
+        if self.monitor is not None:
+            self.monitor(s.it, s.rnorm, ke_shown, s.omega)
+
+    # -- mass refresh ----------------------------------------------------------------------
+    def _refresh_due(self, s: _SolveState) -> bool:
+        """Rule "every:N", or on-growth rule (b), after an iteration."""
+        if not math.isfinite(s.rnorm) or s.rnorm <= s.tol:
+            return False  # diverged or converged: the loop stops at its next check
+        if s.interval is not None and s.it % s.interval == 0:
+            return True
+        return s.on_growth and s.rnorm > self.options.refresh_growth * s.r_ref
+
+    def _reassemble_mass(self, s: _SolveState) -> None:
+        """A new mass at the current u; rule (b) measures growth from here."""
+        self._mass.assemble(s.u, s.r)
+        s.assemblies += 1
+        s.r_ref = s.rnorm
 
 
 def _iterations_needed(before: float, now: float, window: int, tol: float) -> float:
@@ -574,5 +409,3 @@ def _iterations_needed(before: float, now: float, window: int, tol: float) -> fl
     if not now < before:
         return 0.0
     return math.log(now / tol) / (math.log(before / now) / window) if now > tol else 0.0
-
-
