@@ -13,14 +13,12 @@ from cornea_fenicsx.constitutive.materials import Materials
 from cornea_fenicsx.geometry.biconic import CorneaGeometry
 from cornea_fenicsx.geometry.grid import MeshParameters, build_grid, shape_factors
 from cornea_fenicsx.constitutive.mooney_rivlin import MooneyRivlinMatrix
-from cornea_fenicsx.fem.mesh import create
-from cornea_fenicsx.fem.parameters import LIMBUS_KINDS, ModelParameters
-from cornea_fenicsx.fem.model import CorneaModel
+from cornea_fenicsx.fem.parameters import LIMBUS_KINDS
 from cornea_fenicsx.workflows.scene import LoadingParameters
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
 from cornea_fenicsx.microstructure.unit_cell import equibiaxial_response, make_unit_cell
-from cornea_fenicsx.analysis.verification import ThickSphere, linear_apex_response, observed_order, richardson, solve_pressures, spherical_cap_geometry, spherical_cap_model
+from cornea_fenicsx.analysis.verification import ThickSphere, linear_apex_response, observed_order, richardson, solve_pressures, spherical_cap_geometry
 
 R_O, T = 7.5, 2.0                      # the verification shell: R_o = 7.5 mm, R_i = 5.5 mm
 MU, K = 0.05, 5.0                      # K / mu = 100, mu2 = 0 (elliptic; see verification.py)
@@ -69,43 +67,50 @@ def test_roller_is_a_limbus_kind_of_the_scene():
 
 
 # -- the shell against the analytic relation --------------------------------------------------
-def _shell_errors(element, meshes, exact):
+def _cap_model(small_model, n_m, n_l, element, matrix):
+    """analysis.verification.spherical_cap_model(n_m, n_l, element, matrix) on the session's
+    shared mesh of the spherical cap: ecm-only, quarter, the 'roller' limbus."""
+    return small_model(kind="ecm-only", element=element, limbus="roller", materials=Materials(matrix=matrix),
+                       n_meridian=n_m, n_layers=n_l, symmetry="quarter", geometry=spherical_cap_geometry())
+
+
+def _shell_errors(small_model, element, meshes, exact):
     errors = []
     for n_m, n_l in meshes:
-        model = spherical_cap_model(n_m, n_l, element, MooneyRivlinMatrix(MU, 0.0, K))
+        model = _cap_model(small_model, n_m, n_l, element, MooneyRivlinMatrix(MU, 0.0, K))
         u, _ = solve_pressures(model, LEVELS)
         errors.append((u[-1] - exact) / exact)
     return np.array(errors)
 
 
-def test_shell_q1_sri_matches_the_thick_sphere_at_second_order(exact_shell):
+def test_shell_q1_sri_matches_the_thick_sphere_at_second_order(exact_shell, small_model):
     """Meshes (N_M, N_L) = (6 N_L, N_L): cells of aspect ~1, h = t / N_L."""
-    err = _shell_errors("q1-sri", [(6, 1), (18, 3), (30, 5)], exact_shell)
+    err = _shell_errors(small_model, "q1-sri", [(6, 1), (18, 3), (30, 5)], exact_shell)
     assert abs(err[-1]) < 0.005, err
     assert np.all(np.diff(np.abs(err)) < 0), err
     order = observed_order([1, 1 / 3, 1 / 5], err)
     assert order[-1] > 1.8, (err, order)
 
 
-def test_shell_q2_matches_the_thick_sphere(exact_shell):
-    err = _shell_errors("q2", [(6, 1), (18, 3)], exact_shell)
+def test_shell_q2_matches_the_thick_sphere(exact_shell, small_model):
+    err = _shell_errors(small_model, "q2", [(6, 1), (18, 3)], exact_shell)
     assert abs(err[-1]) < 0.005, err
     assert observed_order([1, 1 / 3], err)[0] > 1.8, err  # O(h^2): the geometry is trilinear
 
 
-def test_shell_q1_converges_but_locks_volumetrically(exact_shell):
+def test_shell_q1_converges_but_locks_volumetrically(exact_shell, small_model):
     """The paper's element: already at K/mu = 100 (nu = 0.495) it is far too stiff."""
-    err = _shell_errors("q1", [(18, 3), (30, 5)], exact_shell)
+    err = _shell_errors(small_model, "q1", [(18, 3), (30, 5)], exact_shell)
     assert err[0] < -0.2 and err[1] < -0.08, err        # too stiff
     assert observed_order([1 / 3, 1 / 5], err)[0] > 1.5, err
 
 
-def test_q1_locks_completely_at_the_papers_bulk_ratio():
+def test_q1_locks_completely_at_the_papers_bulk_ratio(small_model):
     """K/mu = 5e4 (Table 2's K and mu1 + mu2 = 1e-4), linear response: Q1 with 2x2x2 Gauss
     gives < 3 % of the displacement; Q1 with the volumetric term at one point is within 1 %."""
     mat = MooneyRivlinMatrix(1e-4, 0.0, 5.0)
     lame = ThickSphere(R_O - T, R_O, 1e-4, 0.0, 5.0).linear_outer_displacement(1.0)
-    ratio = {el: linear_apex_response(spherical_cap_model(18, 3, el, mat), 1e-10) / lame
+    ratio = {el: linear_apex_response(_cap_model(small_model, 18, 3, el, mat), 1e-10) / lame
              for el in ("q1", "q1-sri")}
     assert ratio["q1"] < 0.03, ratio
     assert abs(ratio["q1-sri"] - 1) < 0.01, ratio
@@ -170,10 +175,10 @@ def test_unit_cell_with_free_thickness_is_softest_at_f_1():
 
 
 # -- the coupled cornea against the discretisation (Fig. 5) -----------------------------------
-def _apex_15(n_m, n_l):
-    cm = create(CorneaGeometry(), MeshParameters(n_m, n_l, "quarter"))
-    model = CorneaModel(cm, params=ModelParameters("coupled"))
-    ramp([7.5, 15.0], model.set_iop_mmHg, NewtonSolver(model))
+def _apex_15(small_model, n_m, n_l):
+    model = small_model(kind="coupled", n_meridian=n_m, n_layers=n_l, symmetry="quarter")
+    with NewtonSolver(model) as solver:
+        ramp([7.5, 15.0], model.set_iop_mmHg, solver)
     return model.apex_displacement_mm()
 
 
@@ -189,17 +194,17 @@ def test_mean_shape_factor_falls_with_n_m_and_depends_on_n_m_over_n_l():
     assert _fbar(28, 7) == pytest.approx(_fbar(12, 3), rel=2e-3)
 
 
-def test_coupled_cornea_softens_as_n_m_grows_at_three_layers():
-    u = [_apex_15(n, 3) for n in (10, 14, 18)]
+def test_coupled_cornea_softens_as_n_m_grows_at_three_layers(small_model):
+    u = [_apex_15(small_model, n, 3) for n in (10, 14, 18)]
     assert u[0] < u[1] < u[2], u
 
 
-def test_equal_mean_shape_factor_gives_nearly_the_same_apex_displacement():
+def test_equal_mean_shape_factor_gives_nearly_the_same_apex_displacement(small_model):
     """(N_L, N_M) = (3, 12) and (5, 20) have the same f-bar (4.175). Tolerance: their apex
     displacements at 15 mmHg differ by < 2 % and by less than a third of the change between
     (3, 10) and (3, 14) (f-bar 5.0 -> 3.6, about the same cell count). Measured: 1.4 % and
     0.24 of it; the pairs converge as N_L grows ((7, 28) is 0.2 % from (5, 20); docs/accuracy.md)."""
-    a, b = _apex_15(12, 3), _apex_15(20, 5)
-    spread = abs(_apex_15(14, 3) - _apex_15(10, 3))
+    a, b = _apex_15(small_model, 12, 3), _apex_15(small_model, 20, 5)
+    spread = abs(_apex_15(small_model, 14, 3) - _apex_15(small_model, 10, 3))
     assert abs(b - a) / a < 0.02, (a, b)
     assert abs(b - a) < spread / 3, (a, b, spread)

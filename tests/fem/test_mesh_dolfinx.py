@@ -4,9 +4,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.geometry.biconic import CorneaGeometry
-from cornea_fenicsx.geometry.grid import MeshParameters
-from cornea_fenicsx.fem.mesh import FACET_TAGS, create
+from cornea_fenicsx.fem.mesh import FACET_TAGS
 
 
 def _owned_count(tags, index_map, value):
@@ -15,8 +13,8 @@ def _owned_count(tags, index_map, value):
 
 
 @pytest.mark.parametrize("symmetry", ["full", "quarter"])
-def test_loaded_mesh_matches_the_grid(symmetry, tmp_path_factory):
-    cm = create(CorneaGeometry(), MeshParameters(12, 3, symmetry))
+def test_loaded_mesh_matches_the_grid(symmetry, tmp_path_factory, small_mesh):
+    cm = small_mesh(n_meridian=12, n_layers=3, symmetry=symmetry)
     msh, grid = cm.mesh, cm.grid
     cmap = msh.topology.index_map(3)
     assert cmap.size_global == len(grid.hexes)

@@ -4,18 +4,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.geometry.biconic import CorneaGeometry
-from cornea_fenicsx.geometry.grid import MeshParameters
-from cornea_fenicsx.fem.mesh import FACET_TAGS, create
-from cornea_fenicsx.fem.model import CorneaModel
-from cornea_fenicsx.fem.parameters import ModelParameters
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
-
-
-def _model(n_m=8, symmetry="full", comm=MPI.COMM_WORLD, kind="coupled", limbus="clamped"):
-    cm = create(CorneaGeometry(), MeshParameters(n_m, 3, symmetry), comm)
-    return CorneaModel(cm, params=ModelParameters(kind=kind), limbus=limbus)
 
 
 def _field(X, amplitude):
@@ -28,11 +18,11 @@ def _smooth_field(model, amplitude):
     model.u.x.array[:] = _field(X, amplitude).ravel()
 
 
-def test_follower_pressure_equals_p_times_deformed_area_vector():
+def test_follower_pressure_equals_p_times_deformed_area_vector(small_model):
     import dolfinx.fem.petsc as fp
     from petsc4py import PETSc
 
-    model = _model()
+    model = small_model(n_meridian=8)
     _smooth_field(model, 0.05)
     model.set_iop_mmHg(30)
     b = fp.assemble_vector(model.forms.pressure_load)
@@ -51,11 +41,11 @@ def test_follower_pressure_equals_p_times_deformed_area_vector():
     assert total[2] < 0
 
 
-def test_newton_converges_quadratically():
-    model = _model()
-    solver = NewtonSolver(model)
-    model.set_iop_mmHg(15)
-    res = solver.solve_step()
+def test_newton_converges_quadratically(small_model):
+    model = small_model(n_meridian=8)
+    with NewtonSolver(model) as solver:
+        model.set_iop_mmHg(15)
+        res = solver.solve_step()
     assert res.converged
     r = np.array(res.residual_norms)
     r = r[r > 1e-13]  # above round-off
@@ -64,58 +54,58 @@ def test_newton_converges_quadratically():
 
 
 def _apex_curve(model, levels=(5.0, 10.0, 15.0)):
-    solver = NewtonSolver(model)
     out = []
-    ramp(levels, model.set_iop_mmHg, solver, on_level=lambda rec: out.append(model.apex_displacement_mm()))
+    with NewtonSolver(model) as solver:
+        ramp(levels, model.set_iop_mmHg, solver, on_level=lambda rec: out.append(model.apex_displacement_mm()))
     return np.array(out)
 
 
-def test_quarter_model_gives_the_full_answer_and_parallel_equals_serial():
-    full = _apex_curve(_model(8, "full"))
-    quarter = _apex_curve(_model(8, "quarter"))
+def test_quarter_model_gives_the_full_answer_and_parallel_equals_serial(small_model):
+    full = _apex_curve(small_model(n_meridian=8, symmetry="full"))
+    quarter = _apex_curve(small_model(n_meridian=8, symmetry="quarter"))
     np.testing.assert_allclose(quarter, full, rtol=1e-8)
     assert np.all(np.diff(full) > 0) and full[0] > 0
-    serial = _apex_curve(_model(8, "full", comm=MPI.COMM_SELF))
+    serial = _apex_curve(small_model(n_meridian=8, symmetry="full", comm=MPI.COMM_SELF))
     np.testing.assert_allclose(full, serial, rtol=1e-8)
 
 
-def test_pinned_limbus_is_more_compliant_than_clamped():
-    clamped = _apex_curve(_model(8, "quarter"), levels=(15.0,))
-    pinned = _apex_curve(_model(8, "quarter", limbus="pinned"), levels=(15.0,))
+def test_pinned_limbus_is_more_compliant_than_clamped(small_model):
+    clamped = _apex_curve(small_model(n_meridian=8, symmetry="quarter"), levels=(15.0,))
+    pinned = _apex_curve(small_model(n_meridian=8, symmetry="quarter", limbus="pinned"), levels=(15.0,))
     assert pinned[0] > clamped[0] * 1.01
 
 
-def test_failed_step_restores_the_last_converged_state():
-    model = _model(6, "quarter")
-    solver = NewtonSolver(model)
-    model.set_iop_mmHg(5)
-    assert solver.solve_step().converged
-    before = model.u.x.array.copy()
-    model.set_iop_mmHg(1e6)  # far beyond what the cornea bears
-    res = solver.solve_step()
-    assert not res.converged and res.reason
-    np.testing.assert_array_equal(model.u.x.array, before)
+def test_failed_step_restores_the_last_converged_state(small_model):
+    model = small_model(n_meridian=6, symmetry="quarter")
+    with NewtonSolver(model) as solver:
+        model.set_iop_mmHg(5)
+        assert solver.solve_step().converged
+        before = model.u.x.array.copy()
+        model.set_iop_mmHg(1e6)  # far beyond what the cornea bears
+        res = solver.solve_step()
+        assert not res.converged and res.reason
+        np.testing.assert_array_equal(model.u.x.array, before)
 
 
-def test_gmres_gamg_gives_the_lu_answer():
+def test_gmres_gamg_gives_the_lu_answer(small_model):
     from cornea_fenicsx.solvers.newton_options import NewtonOptions
 
-    model = _model(8, "quarter")
+    model = small_model(n_meridian=8, symmetry="quarter")
     lu = _apex_curve(model, levels=(10.0,))
-    model = _model(8, "quarter")
-    solver = NewtonSolver(model, NewtonOptions(linear_solver="gmres-gamg"))
-    ramp([10.0], model.set_iop_mmHg, solver)  # cut-backs allowed: GAMG is weaker far from the solution
-    assert solver.snes.getKSP().getType() == "gmres" and solver.snes.getKSP().getPC().getType() == "gamg"
-    np.testing.assert_allclose(model.apex_displacement_mm(), lu[0], rtol=1e-8)
+    model = small_model(n_meridian=8, symmetry="quarter")
+    with NewtonSolver(model, NewtonOptions(linear_solver="gmres-gamg")) as solver:
+        ramp([10.0], model.set_iop_mmHg, solver)  # cut-backs allowed: GAMG is weaker far from the solution
+        assert solver.snes.getKSP().getType() == "gmres" and solver.snes.getKSP().getPC().getType() == "gamg"
+        np.testing.assert_allclose(model.apex_displacement_mm(), lu[0], rtol=1e-8)
 
 
-def test_lagged_jacobian_gives_the_newton_answer_with_fewer_factorisations():
+def test_lagged_jacobian_gives_the_newton_answer_with_fewer_factorisations(small_model):
     """solver.newton.jacobian_lag = 2: the same apex; more iterations, fewer Jacobians."""
     from cornea_fenicsx.solvers.newton_options import NewtonOptions
 
     counts, apex = {}, {}
     for lag in (1, 2):
-        model = _model(8, "quarter")
+        model = small_model(n_meridian=8, symmetry="quarter")
         calls = [0]
         jacobian = model.jacobian
 
@@ -124,9 +114,10 @@ def test_lagged_jacobian_gives_the_newton_answer_with_fewer_factorisations():
             jacobian(x, J)
 
         model.jacobian = counting
-        solver = NewtonSolver(model, NewtonOptions(jacobian_lag=lag))
         iterations = []
-        ramp([5.0, 10.0, 15.0], model.set_iop_mmHg, solver, on_level=lambda rec: iterations.append(rec.iterations))
+        with NewtonSolver(model, NewtonOptions(jacobian_lag=lag)) as solver:
+            ramp([5.0, 10.0, 15.0], model.set_iop_mmHg, solver,
+                 on_level=lambda rec: iterations.append(rec.iterations))
         counts[lag], apex[lag] = (calls[0], sum(iterations)), model.apex_displacement_mm()
     np.testing.assert_allclose(apex[2], apex[1], rtol=1e-9)
     assert counts[2][0] < counts[1][0] and counts[2][1] >= counts[1][1]

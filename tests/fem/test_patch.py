@@ -5,13 +5,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cornea_fenicsx.geometry.biconic import CorneaGeometry
-from cornea_fenicsx.geometry.grid import MeshParameters
 from cornea_fenicsx.constitutive.mooney_rivlin import MooneyRivlinMatrix
-from cornea_fenicsx.fem.mesh import create
-from cornea_fenicsx.fem.model import CorneaModel
 from cornea_fenicsx.fem import ecm
-from cornea_fenicsx.fem.parameters import ModelParameters
 
 
 def analytic_piola(F, mat: MooneyRivlinMatrix):
@@ -45,14 +40,14 @@ def test_analytic_piola_is_the_derivative_of_the_energy():
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_homogeneous_deformation_patch(seed):
+def test_homogeneous_deformation_patch(seed, small_model):
     import dolfinx
     import dolfinx.fem.petsc as fp
     import ufl
     from petsc4py import PETSc
 
-    cm = create(CorneaGeometry(), MeshParameters(6, 3))
-    model = CorneaModel(cm, params=ModelParameters(kind="ecm-only"))
+    model = small_model(kind="ecm-only", n_meridian=6, n_layers=3)
+    cm = model.cmesh
     rng = np.random.default_rng(seed)
     F = np.eye(3) + 0.05 * rng.standard_normal((3, 3))
     X = cm.grid.nodes[model.dofmap.node_of_dof]

@@ -14,12 +14,7 @@ from mpi4py import MPI
 import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py)
 from petsc4py import PETSc
 
-from cornea_fenicsx.geometry.biconic import CorneaGeometry
-from cornea_fenicsx.geometry.grid import MeshParameters
-from cornea_fenicsx.fem.mesh import create
 from cornea_fenicsx.microstructure.trusswork import COLLAGEN
-from cornea_fenicsx.fem.model import CorneaModel
-from cornea_fenicsx.fem.parameters import ModelParameters
 from cornea_fenicsx.microstructure.truss import truss_energy, truss_forces_and_tangents
 from cornea_fenicsx.fem.truss_assembly import TrussAssembler
 
@@ -28,15 +23,13 @@ COMM = MPI.COMM_WORLD
 
 
 @pytest.fixture(scope="module", params=["full", "quarter"])
-def model(request):
-    cm = create(CorneaGeometry(), MeshParameters(N_M, N_L, request.param))
-    return CorneaModel(cm, params=ModelParameters(kind="coupled"))
+def model(request, module_model):
+    return module_model(kind="coupled", n_meridian=N_M, n_layers=N_L, symmetry=request.param)
 
 
 @pytest.fixture(scope="module")
-def full_model():
-    cm = create(CorneaGeometry(), MeshParameters(N_M, N_L, "full"))
-    return CorneaModel(cm, params=ModelParameters(kind="coupled"))
+def full_model(module_model):
+    return module_model(kind="coupled", n_meridian=N_M, n_layers=N_L, symmetry="full")
 
 
 # -- deterministic global fields ----------------------------------------------------------------
@@ -323,12 +316,12 @@ def test_residual_at_dirichlet_dofs(model):
         model.set_iop_mmHg(0.0)
 
 
-def test_model_residual_norm_parallel_equals_numpy_trusses_plus_ecm(full_model):
+def test_model_residual_norm_parallel_equals_numpy_trusses_plus_ecm(full_model, small_model):
     """The full model's truss part, assembled through model.residual at zero IOP and without ECM
     (ecm-only model subtracted), equals the global numpy truss forces on the free dofs."""
     m = full_model
     cm = m.cmesh
-    ecm = CorneaModel(cm, params=ModelParameters(kind="ecm-only"))
+    ecm = small_model(kind="ecm-only", n_meridian=N_M, n_layers=N_L, symmetry="full")  # on cm: the shared mesh
     U = smooth_field(cm.grid, 2e-2, satisfy_bcs=True)
     x = petsc_vector(m, U)
     b, b_ecm = m.create_vector(), ecm.create_vector()

@@ -14,7 +14,11 @@ def test_inverse_crime_recovers_parameters_within_confidence_intervals():
     scene = load_scene("demos/healthy-inflation.toml", OVERRIDES)
     truth = {"materials.collagen.k1_MPa": 2.3, "materials.crosslink.epsilon_MPa": 0.014}
     levels = scene.loading.levels()
-    clean = CurveModel(scene, levels, MPI.COMM_WORLD).apex(truth)
+    curve = CurveModel(scene, levels, MPI.COMM_WORLD)
+    try:
+        clean = curve.apex(truth)
+    finally:
+        curve.close()
     sd = 2e-4
     noise = np.random.default_rng(7).normal(0.0, sd, len(levels))
     data = CurveData(np.array(levels), clean + noise, np.full(len(levels), sd))
