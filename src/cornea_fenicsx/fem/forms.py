@@ -65,6 +65,7 @@ class CorneaForms:
         V = u.function_space
         self.matrix, self._matrix_constants = symbolic_parameters(materials.matrix, msh)
         self._fibre_constants = {}
+        self.fibre_fields = None  # the VB model's DG0 directions and dispersion (kind 'variance-based')
         v, du = ufl.TestFunction(V), ufl.TrialFunction(V)
         F = ufl.Identity(3) + ufl.grad(u)
         dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": params.solid_quadrature})
