@@ -173,9 +173,9 @@ def warm_meshes(specs: list[tuple[str, int, int, str]]) -> None:
     code = ("import sys, json\n"
             "import cornea_fenicsx\n"
             "from mpi4py import MPI\n"
-            "from cornea_fenicsx.scene import load_scene\n"
-            "from cornea_fenicsx.mesh import create\n"
-            "from cornea_fenicsx.reference import scene_geometry\n"
+            "from cornea_fenicsx.workflows.scene_io import load_scene\n"
+            "from cornea_fenicsx.fem.mesh import create\n"
+            "from cornea_fenicsx.workflows.reference import scene_geometry\n"
             "for scene, nm, nl, sym in json.loads(sys.argv[1]):\n"
             "    s = load_scene(scene, [f'mesh.n_meridian={nm}', f'mesh.n_layers={nl}', f'mesh.symmetry=\"{sym}\"'])\n"
             "    create(scene_geometry(s), s.resolved_mesh, MPI.COMM_SELF)\n")

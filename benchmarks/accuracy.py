@@ -3,7 +3,7 @@
 Sections (--only shell,linear,unitcell,richardson; default all):
 
   shell       ecm-only spherical cap (R_o = 7.5, t = 2 mm, 'roller' limbus, quarter) against the
-              analytic thick sphere (cornea_fenicsx.verification), Newton to 0.64 of the
+              analytic thick sphere (cornea_fenicsx.analysis.verification), Newton to 0.64 of the
               inflation curve's pressure maximum, for q1 / q1-sri / q2 and K/mu = 100, 5e4,
               meshes (N_M, N_L) = (6 N_L, N_L), N_L = 1, 3, 5 (7 with --fine): relative error of
               the apex (outer radial) displacement and observed orders, h = t / N_L.

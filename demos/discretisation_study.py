@@ -8,7 +8,7 @@ B: (N_L, N_M) sets of about equal f-bar: (3, 26), (5, 44), (7, 60) (the even N_M
    f-bar depends on N_M / N_L only, to 0.1 %).
 
 Table 1 geometry, Table 2 materials, clamped limbus, Newton, the quarter model (it gives the
-full model's answer: tests/test_newton_model.py). Writes into docs/figures/ (or --out):
+full model's answer: tests/fem/test_newton_model.py). Writes into docs/figures/ (or --out):
 fig5a_n_meridian.png, fig5b_equal_fbar.png and discretisation_study.csv
 (set, n_layers, n_meridian, mean_shape_factor, iop_mmHg, apex_displacement_mm).
 

@@ -3,7 +3,7 @@ tension, f = L_IP / L_OP = 0.5, 1, 2 at equal lateral facet area L_IP L_OP = 1 m
 
 Left: lateral facet force against the in-plane stretch (thickness held, lambda_z = 1: the
 paper's reading, solid; thickness free, sigma_zz = 0: dashed). Right: force(f) - force(1),
-the shape-factor effect (through the body-diagonal crosslinks alone). See cornea_fenicsx.unit_cell and docs/accuracy.md.
+the shape-factor effect (through the body-diagonal crosslinks alone). See cornea_fenicsx.microstructure.unit_cell and docs/accuracy.md.
 Writes docs/figures/unit_cell_fig4b.png and unit_cell_fig4b.csv (or --out). Takes a second.
 
     .venv/bin/python demos/unit_cell_study.py [--out DIR]

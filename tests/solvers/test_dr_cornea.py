@@ -4,7 +4,7 @@ fails), kinetic damping, and the load-step predictor shared with Newton.
 
 The scene is demos/healthy-inflation.toml (N_M = 26, N_L = 3, clamped limbus, IOP 0 -> 30 mmHg
 in 10 levels) on its quarter model, which gives the full model's answer to 1e-8
-(tests/test_newton_model.py).
+(tests/fem/test_newton_model.py).
 
 Why rtol = 1e-8 guarantees the agreement: near the solution u* the DR error is
 δu = K⁻¹R, so ‖δu‖₂ ≤ ‖R‖₂/λ_min(K) ≤ rtol ‖F‖₂/λ_min(K). Measured on this mesh (dense

@@ -32,6 +32,7 @@ INVALID = [
     ('[solver.dynamic_relaxation]\nmass = "heavy"\n', "solver.dynamic_relaxation.mass"),
     ('[output]\nfields = "yes"\n', "output.fields"),
     ("[mesh\nn_layers = 3\n", "not valid TOML"),
+    ("[geometry]\ndiameter_mm = 1" + "0" * 400 + "\n", "geometry.diameter_mm"),  # beyond the float range
 ]
 
 

@@ -24,7 +24,7 @@ complex-step derivative of the analytic W_i (exact to round-off). The two indepe
 solutions of the linearised problem are powers of R (Lame: A R + B / R^2) for every K/mu, so
 the integration is not stiff even in the nearly incompressible limit; 300 RK4 steps give
 ~1e-10 relative accuracy at K/mu = 100 and ~1e-8 at K/mu = 5e4 (checked against 2000 steps,
-tests/test_accuracy.py).
+tests/fem/test_accuracy.py).
 
 Ellipticity: with mu2 < 0 (the paper's Table 2) the matrix loses strong ellipticity near an
 equibiaxial stretch of 1.035 and the inflated sphere's BVP loses uniqueness; the verification

@@ -11,8 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..validation import real_field
+from ..validation import real_field, require, require_bool
 
 
 @dataclass(frozen=True)
@@ -30,12 +29,9 @@ class Collagen:
     tension_only: bool = False
 
     def __post_init__(self):
-        if real_field(self, "k1_MPa") < 0:
-            raise InputError("k1_MPa", "must be >= 0")
-        if real_field(self, "k2") < 0:
-            raise InputError("k2", "must be >= 0")
-        if not isinstance(self.tension_only, bool):
-            raise InputError("tension_only", "true or false")
+        require(real_field(self, "k1_MPa") >= 0, "k1_MPa", "must be >= 0")
+        require(real_field(self, "k2") >= 0, "k2", "must be >= 0")
+        require_bool(self.tension_only, "tension_only")
 
     def _mask(self, lam: np.ndarray, values: np.ndarray) -> np.ndarray:
         return np.where(lam < 1.0, 0.0, values) if self.tension_only else values

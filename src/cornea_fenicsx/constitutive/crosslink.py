@@ -10,8 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..validation import real_field
+from ..validation import real_field, require
 
 
 @dataclass(frozen=True)
@@ -26,10 +25,8 @@ class Crosslink:
     a: float = 6.0
 
     def __post_init__(self):
-        if real_field(self, "epsilon_MPa") < 0:
-            raise InputError("epsilon_MPa", "must be >= 0")
-        if real_field(self, "a") <= 0:
-            raise InputError("a", "must be > 0")
+        require(real_field(self, "epsilon_MPa") >= 0, "epsilon_MPa", "must be >= 0")
+        require(real_field(self, "a") > 0, "a", "must be > 0")
 
     def energy(self, lam) -> np.ndarray:
         """ψ(λ) = ε λ^−a (λ^−a − 2) in MPa."""

@@ -8,12 +8,11 @@ the paper: 2.5 mm (a 5 mm cone) by default.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..validation import is_finite, require, require_number
 
 
 @dataclass(frozen=True)
@@ -27,12 +26,9 @@ class DamageParameters:
 
     def __post_init__(self):
         for name in ("d_max", "radius_mm", "centre_x_mm", "centre_y_mm"):
-            if not math.isfinite(getattr(self, name)):
-                raise InputError(name, "must be a finite number")
-        if not 0.0 <= self.d_max <= 1.0:
-            raise InputError("d_max", f"must be in [0, 1] (got {self.d_max})")
-        if self.radius_mm <= 0:
-            raise InputError("radius_mm", f"must be > 0 mm (got {self.radius_mm})")
+            require(is_finite(getattr(self, name)), name, "must be a finite number")
+        require_number(self.d_max, "d_max", f"must be in [0, 1] (got {self.d_max})", 0.0, 1.0)
+        require_number(self.radius_mm, "radius_mm", f"must be > 0 mm (got {self.radius_mm})", 0.0, lo_open=True)
 
     @property
     def active(self) -> bool:

@@ -10,8 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..validation import real_field
+from ..validation import real_field, require
 
 
 @dataclass(frozen=True)
@@ -31,10 +30,8 @@ class MooneyRivlinMatrix:
     def __post_init__(self):
         mu1 = real_field(self, "mu1_MPa")
         mu2 = real_field(self, "mu2_MPa")
-        if real_field(self, "bulk_MPa") <= 0:
-            raise InputError("bulk_MPa", "must be > 0")
-        if mu1 + mu2 < 0:
-            raise InputError("mu2_MPa", "mu1_MPa + mu2_MPa (initial shear modulus) must be >= 0")
+        require(real_field(self, "bulk_MPa") > 0, "bulk_MPa", "must be > 0")
+        require(mu1 + mu2 >= 0, "mu2_MPa", "mu1_MPa + mu2_MPa (initial shear modulus) must be >= 0")
 
 
 def mr_energy(l1, l2, l3, mu1, mu2, K):

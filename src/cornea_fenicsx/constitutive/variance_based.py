@@ -71,14 +71,12 @@ c4 = c2 − (3c2 − 1)/(4b) (b > 0), a check independent of the quadrature.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
 
 from ..errors import InputError
-from ..validation import real_field
+from ..validation import is_number, real_field, require, require_bool, require_number
 
 # --- fourth moment (numpy) ------------------------------------------------------------------
 
@@ -108,21 +106,22 @@ def _check_moments(mean_cos2, mean_cos4):
     """Realisability of (⟨cos²⟩, ⟨cos⁴⟩): 0 ≤ c2 ≤ 1 and c2² ≤ c4 ≤ c2 (Cauchy–Schwarz)."""
     c2 = float(mean_cos2)
     c4 = float(mean_cos4)
-    if not (math.isfinite(c2) and -_TOL <= c2 <= 1.0 + _TOL):
-        raise InputError("mean_cos2", f"in [0, 1] (got {mean_cos2!r})")
-    if not (math.isfinite(c4) and c2 * c2 - _TOL <= c4 <= c2 + _TOL):
-        raise InputError(
-            "mean_cos4", f"in [mean_cos2², mean_cos2] = [{c2 * c2:g}, {c2:g}] (got {mean_cos4!r})"
-        )
+    require_number(c2, "mean_cos2", f"in [0, 1] (got {mean_cos2!r})", -_TOL, 1.0 + _TOL)
+    require_number(c4, "mean_cos4", f"in [mean_cos2², mean_cos2] = [{c2 * c2:g}, {c2:g}] (got {mean_cos4!r})",
+                   c2 * c2 - _TOL, c2 + _TOL)
     return c2, c4
+
+
+def _check_kappa(kappa) -> float:
+    """κ as a float in [0, 1/3] (to round-off), else InputError."""
+    k = float(kappa)
+    return require_number(k, "kappa", f"in [0, 1/3] (got {kappa!r})", -_TOL, 1.0 / 3.0 + _TOL)
 
 
 def second_moment(a0, kappa) -> np.ndarray:
     """H = ⟨a⊗a⟩ = κ I + (1 − 3κ) a0⊗a0, shape (3, 3)."""
     a = _unit_vector(a0)
-    k = float(kappa)
-    if not (math.isfinite(k) and -_TOL <= k <= 1.0 / 3.0 + _TOL):
-        raise InputError("kappa", f"in [0, 1/3] (got {kappa!r})")
+    k = _check_kappa(kappa)
     return k * np.eye(3) + (1.0 - 3.0 * k) * np.outer(a, a)
 
 
@@ -214,11 +213,9 @@ def per_family(value, n: int, field: str) -> list:
 
 
 def validate_if_number(kappa, mean_cos4):
-    if isinstance(kappa, Real) and not isinstance(kappa, bool):
-        k = float(kappa)
-        if not (math.isfinite(k) and -_TOL <= k <= 1.0 / 3.0 + _TOL):
-            raise InputError("kappa", f"in [0, 1/3] (got {kappa!r})")
-        if isinstance(mean_cos4, Real) and not isinstance(mean_cos4, bool):
+    if is_number(kappa):
+        k = _check_kappa(kappa)
+        if is_number(mean_cos4):
             _check_moments(1.0 - 2.0 * k, mean_cos4)
 
 
@@ -247,12 +244,9 @@ class VarianceBasedFibres:
     zero_at_identity: bool = False
 
     def __post_init__(self):
-        if real_field(self, "k1_MPa") < 0:
-            raise InputError("k1_MPa", "must be >= 0")
-        if real_field(self, "k2") <= 0:
-            raise InputError("k2", "must be > 0")
-        if not isinstance(self.zero_at_identity, bool):
-            raise InputError("zero_at_identity", "true or false")
+        require(real_field(self, "k1_MPa") >= 0, "k1_MPa", "must be >= 0")
+        require(real_field(self, "k2") > 0, "k2", "must be > 0")
+        require_bool(self.zero_at_identity, "zero_at_identity")
 
     def family_energy(self, e, sigma2, scale, exp):
         k1, k2 = self.k1_MPa, self.k2
@@ -310,12 +304,9 @@ class ConcentrationProfile:
     radius_mm: float = 5.3
 
     def __post_init__(self):
-        if real_field(self, "b_centre") < 0:
-            raise InputError("b_centre", "must be >= 0")
-        if real_field(self, "b_limbus") < 0:
-            raise InputError("b_limbus", "must be >= 0")
-        if real_field(self, "radius_mm") <= 0:
-            raise InputError("radius_mm", "must be > 0")
+        require(real_field(self, "b_centre") >= 0, "b_centre", "must be >= 0")
+        require(real_field(self, "b_limbus") >= 0, "b_limbus", "must be >= 0")
+        require(real_field(self, "radius_mm") > 0, "radius_mm", "must be > 0")
 
     @classmethod
     def from_kappa(cls, kappa_centre: float, kappa_limbus: float, radius_mm: float = 5.3):

@@ -14,6 +14,7 @@ def volumetric_energy(law, J):
     """U(J) = K/4 (J² − 1 − 2 ln J) in MPa; J a UFL expression (or a positive float)."""
     return law.bulk_MPa / 4.0 * (J**2 - 1.0 - 2.0 * ufl.ln(J))
 
+
 def isochoric_energy(law, F, scale=1.0):
     """s [μ1/2 (Ī1 − 3) + μ2/2 (Ī2 − 3)] in MPa, F the 3×3 deformation gradient (UFL)."""
     J = ufl.det(F)
@@ -22,17 +23,20 @@ def isochoric_energy(law, F, scale=1.0):
     I2 = 0.5 * (I1**2 - ufl.tr(Cbar * Cbar))
     return scale * (0.5 * law.mu1_MPa * (I1 - 3.0) + 0.5 * law.mu2_MPa * (I2 - 3.0))
 
+
 def strain_energy(law, F, scale=1.0):
     """Ψ(F) = U(det F) + isochoric part scaled by `scale` (float or UFL expression)."""
     return volumetric_energy(law, ufl.det(F)) + isochoric_energy(law, F, scale)
 
+
 # First Piola–Kirchhoff stresses ∂Ψ/∂F in closed form. They equal ufl.derivative of the
-# energies (to round-off; tests/test_materials.py) but FFCx turns them into kernels about
+# energies (to round-off; tests/fem/test_materials.py) but FFCx turns them into kernels about
 # half as long as the automatic derivative: the residual is evaluated at every DR iteration.
 def volumetric_stress(law, F):
     """∂U/∂F = K/2 (J² − 1) F^−T in MPa."""
     J = ufl.det(F)
     return law.bulk_MPa / 2.0 * (J**2 - 1.0) * ufl.inv(F).T
+
 
 def isochoric_stress(law, F, scale=1.0):
     """∂/∂F of `isochoric_energy`: with Ī1 = J^−2/3 I1, Ī2 = J^−4/3 I2, ∂I1/∂F = 2F,

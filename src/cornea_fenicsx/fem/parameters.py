@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..errors import InputError
-from ..validation import is_integer
+from ..validation import require_choice, require_integer
 
 MMHG_TO_MPA = 1.33322e-4
 MODEL_KINDS = ("coupled", "ecm-only", "variance-based")
@@ -32,12 +32,10 @@ class ModelParameters:
     quadrature_degree: int = 2
 
     def __post_init__(self):
-        if self.kind not in MODEL_KINDS:
-            raise InputError("kind", f"must be one of {', '.join(MODEL_KINDS)} (got {self.kind!r})")
-        if self.element not in ELEMENTS:
-            raise InputError("element", f"must be one of {', '.join(ELEMENTS)} (got {self.element!r})")
-        if not is_integer(self.quadrature_degree) or not 1 <= self.quadrature_degree <= 8:
-            raise InputError("quadrature_degree", f"must be an integer 1..8 (got {self.quadrature_degree!r})")
+        require_choice(self.kind, "kind", MODEL_KINDS)
+        require_choice(self.element, "element", ELEMENTS)
+        require_integer(self.quadrature_degree, "quadrature_degree",
+                        f"must be an integer 1..8 (got {self.quadrature_degree!r})", 1, 8)
         if self.element == "q2" and self.kind == "coupled":
             # trusses would join only the vertex dofs; the edge/face dofs hang on the ECM alone,
             # which is far too soft (mu ~ 1e-4 MPa) to carry the IOP: the step never converges
@@ -54,6 +52,4 @@ class ModelParameters:
 
 
 def check_limbus(limbus: str) -> str:
-    if limbus not in LIMBUS_KINDS:
-        raise InputError("limbus", f"must be one of {', '.join(LIMBUS_KINDS)} (got {limbus!r})")
-    return limbus
+    return require_choice(limbus, "limbus", LIMBUS_KINDS)

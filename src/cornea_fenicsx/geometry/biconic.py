@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..validation import is_finite, require, require_number
 
 
 @dataclass(frozen=True)
@@ -74,13 +75,12 @@ class CorneaGeometry:
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise InputError(name, "a finite number is required")
+            require(is_finite(value), name, "a finite number is required")
         for name in ("central_thickness_mm", "diameter_mm", "anterior_radius_steep_mm",
                      "anterior_radius_flat_mm", "posterior_radius_steep_mm",
                      "posterior_radius_flat_mm"):
-            if getattr(self, name) <= 0:
-                raise InputError(name, f"must be > 0 mm (got {getattr(self, name)})")
+            value = getattr(self, name)
+            require_number(value, name, f"must be > 0 mm (got {value})", 0, lo_open=True)
         if self.central_thickness_mm >= 0.5 * self.diameter_mm:
             raise InputError("central_thickness_mm", "must be less than half the diameter")
         r = 0.5 * self.diameter_mm

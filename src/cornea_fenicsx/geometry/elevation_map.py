@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
+from ..validation import require, require_integer, require_number
 from ..inputs import file_sha256_of_key, stat_key
 from .topography import MAX_ZERNIKE_ORDER, fit_elevation_csv
 
@@ -33,14 +33,13 @@ class TopographyParameters:
     diameter_mm: float = 0.0
 
     def __post_init__(self):
-        if not isinstance(self.elevation_csv, str):
-            raise InputError("elevation_csv", f"must be a string (got {self.elevation_csv!r})")
+        require(isinstance(self.elevation_csv, str), "elevation_csv",
+                f"must be a string (got {self.elevation_csv!r})")
         order = self.zernike_order
-        if not isinstance(order, int) or isinstance(order, bool) or not 0 <= order <= MAX_ZERNIKE_ORDER:
-            raise InputError("zernike_order", f"must be an integer 0..{MAX_ZERNIKE_ORDER} (got {order!r})")
+        require_integer(order, "zernike_order", f"must be an integer 0..{MAX_ZERNIKE_ORDER} (got {order!r})",
+                        0, MAX_ZERNIKE_ORDER)
         d = self.diameter_mm
-        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
-            raise InputError("diameter_mm", f"must be a number >= 0 mm, 0 = the data's diameter (got {d!r})")
+        require_number(d, "diameter_mm", f"must be a number >= 0 mm, 0 = the data's diameter (got {d!r})", 0)
         if self.active:
             self.fit()  # a bad file fails validation, not the run
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..validation import is_integer, require, require_choice, require_integer, require_number
 from .biconic import CorneaGeometry
 
 SYMMETRIES = ("full", "half", "quarter", "auto")  # auto: resolved by the scene (workflows/scene.py, Scene.resolved_mesh)
@@ -45,24 +46,19 @@ class MeshParameters:
     def __post_init__(self):
         for name in ("n_meridian", "n_layers"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool):
-                raise InputError(name, f"an integer is required (got {value!r})")
-        if self.n_meridian < 2:
-            raise InputError("n_meridian", f"must be an integer >= 2 (got {self.n_meridian})")
-        if self.n_layers < 1 or self.n_layers % 2 == 0:
-            raise InputError("n_layers", "must be an odd integer >= 1, so that laminae of both "
-                             f"directions are equally many (got {self.n_layers})")
-        if self.symmetry not in SYMMETRIES:
-            raise InputError("symmetry", f"must be one of {', '.join(SYMMETRIES)} (got {self.symmetry!r})")
+            require(is_integer(value), name, f"an integer is required (got {value!r})")
+        require_integer(self.n_meridian, "n_meridian", f"must be an integer >= 2 (got {self.n_meridian})", 2)
+        require(self.n_layers >= 1 and self.n_layers % 2 == 1, "n_layers", "must be an odd integer >= 1, "
+                f"so that laminae of both directions are equally many (got {self.n_layers})")
+        require_choice(self.symmetry, "symmetry", SYMMETRIES)
         if self.symmetry in ("half", "quarter") and self.n_meridian % 2:
             raise InputError("symmetry", f"'{self.symmetry}' needs an even n_meridian "
                              f"(got {self.n_meridian})")
-        if self.resolution not in RESOLUTIONS:
-            raise InputError("resolution", f"must be one of {', '.join(RESOLUTIONS)} (got {self.resolution!r})")
-        if not 1e-4 <= self.target_error <= 0.5:
-            raise InputError("target_error", f"must be in [1e-4, 0.5] (relative error; got {self.target_error})")
-        if not isinstance(self.reference_nodes, str):
-            raise InputError("reference_nodes", f"must be a string (got {self.reference_nodes!r})")
+        require_choice(self.resolution, "resolution", RESOLUTIONS)
+        require_number(self.target_error, "target_error",
+                       f"must be in [1e-4, 0.5] (relative error; got {self.target_error})", 1e-4, 0.5)
+        require(isinstance(self.reference_nodes, str), "reference_nodes",
+                f"must be a string (got {self.reference_nodes!r})")
         if self.reference_nodes and self.resolution == "auto":
             raise InputError("resolution", "'auto' cannot be combined with reference_nodes (the file fixes the mesh)")
 

@@ -8,10 +8,9 @@ under its own prefix (`petsc_options.py`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
-from ..errors import InputError
+from ..validation import require, require_choice, require_integer, require_number
 
 LINEAR_SOLVERS = ("lu", "gmres-gamg")
 LINE_SEARCHES = ("bt", "basic", "l2", "cp")
@@ -38,18 +37,13 @@ class NewtonOptions:
     def __post_init__(self):
         for name in ("rtol", "atol"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0 <= v < 1:
-                raise InputError(name, f"must be a number in [0, 1) (got {v!r})")
+            require_number(v, name, f"must be a number in [0, 1) (got {v!r})", 0, 1, hi_open=True)
         for name in ("max_iterations", "stagnation_window", "jacobian_lag"):
             v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise InputError(name, f"must be an integer >= 1 (got {v!r})")
-        if self.linear_solver not in LINEAR_SOLVERS:
-            raise InputError("linear_solver", f"must be one of {', '.join(LINEAR_SOLVERS)} (got {self.linear_solver!r})")
-        if self.line_search not in LINE_SEARCHES:
-            raise InputError("line_search", f"must be one of {', '.join(LINE_SEARCHES)} (got {self.line_search!r})")
-        if not isinstance(self.petsc_options, dict):
-            raise InputError("petsc_options", "must be a table of PETSc option = value")
+            require_integer(v, name, f"must be an integer >= 1 (got {v!r})", 1)
+        require_choice(self.linear_solver, "linear_solver", LINEAR_SOLVERS)
+        require_choice(self.line_search, "line_search", LINE_SEARCHES)
+        require(isinstance(self.petsc_options, dict), "petsc_options", "must be a table of PETSc option = value")
 
     def to_petsc(self) -> dict:
         opts = {"snes_type": "newtonls", "snes_linesearch_type": self.line_search,

@@ -1,6 +1,7 @@
 """The workflows behind the `cornea` subcommands, one function each (the CLI parses arguments
 and maps errors to exit status; everything else is here). Scenes are read with
-`scene_io.load_scene`; `check` loads neither dolfinx nor petsc4py."""
+`scene_io.load_scene` and checked against the machine's memory (`memory.py`) by `_scene`,
+before anything is allocated; `check` loads neither dolfinx nor petsc4py."""
 
 from __future__ import annotations
 
@@ -10,13 +11,22 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, SolverFailure
+from .memory import check_grid_memory, check_scene_memory
 from .scene_io import load_scene, scene_to_toml
+
+
+def _scene(scene_path: Path, overrides, comm=None):
+    """(scene, memory check): the validated scene, refused with InputError when its solve would
+    not fit in this machine's memory (on every rank of `comm` alike)."""
+    scene = load_scene(scene_path, overrides)
+    return scene, check_scene_memory(scene, comm)
 
 
 def check(scene_path: Path, overrides) -> str:
     """The one line `cornea check` prints for a valid scene."""
-    scene = load_scene(scene_path, overrides)
-    return f"{scene_path}: valid ({scene.model.kind}, {scene.describe_mesh()}, {scene.solver.method})"
+    scene, memory = _scene(scene_path, overrides)
+    return (f"{scene_path}: valid ({scene.model.kind}, {scene.describe_mesh()}, {scene.solver.method}; "
+            f"{memory.describe()})")
 
 
 def mesh(n_meridian, n_layers, symmetry, thickness_mm=None, output: Path | None = None) -> dict:
@@ -35,6 +45,7 @@ def mesh(n_meridian, n_layers, symmetry, thickness_mm=None, output: Path | None 
         params = MeshParameters(n_meridian, n_layers, symmetry)
     except InputError as err:
         raise InputError("--" + err.field.replace("_", "-"), err.allowed)
+    check_grid_memory(n_meridian, n_layers, symmetry)
     grid = build_grid(geometry, params)
     report = mesh_report(grid, geometry)
     report["trusses"] = build_trusswork(grid).counts
@@ -48,7 +59,7 @@ def run(scene_path: Path, overrides, outdir: Path | None, restart_dir: Path | No
     """`cornea run`: (summary, output directory); prints the chosen mesh when 'auto' chose it."""
     from .run import Job, read_restart
 
-    scene = load_scene(scene_path, overrides)
+    scene, _ = _scene(scene_path, overrides, comm)
     restart = None if restart_dir is None else read_restart(restart_dir, scene)
     outdir = outdir or restart_dir or Path("results") / scene_path.stem
     if "auto" in (scene.mesh.symmetry, scene.mesh.resolution) and comm.rank == 0 and not quiet:
@@ -65,7 +76,9 @@ def export(scene_path: Path, overrides, output: Path) -> None:
     scene = load_scene(scene_path, overrides)
     if output.suffix != ".npz":
         raise InputError("-o", f"must name a .npz file (got {output})")
-    write_npz(output, **model_arrays(scene_geometry(scene), scene.resolved_mesh))
+    mesh = scene.resolved_mesh
+    check_grid_memory(mesh.n_meridian, mesh.n_layers, mesh.symmetry)
+    write_npz(output, **model_arrays(scene_geometry(scene), mesh))
 
 
 def calibrate(scene_path: Path, overrides, data_path: Path, fit: str, outdir: Path | None,
@@ -75,7 +88,7 @@ def calibrate(scene_path: Path, overrides, data_path: Path, fit: str, outdir: Pa
     from ..results.plots import plot_fit
     from . import calibration as cal
 
-    scene = load_scene(scene_path, overrides)
+    scene, _ = _scene(scene_path, overrides, comm)
     data = cal.read_curve_csv(data_path)
     names = [n.strip() for n in fit.split(",") if n.strip()]
     if not names:
@@ -106,7 +119,7 @@ def unload(scene_path: Path, overrides, outdir: Path | None, tolerance_um: float
     from .unload import accelerator, unload as find_unloaded
     from .unload_outputs import write_outputs
 
-    scene = load_scene(scene_path, overrides)
+    scene, _ = _scene(scene_path, overrides, comm)
     if not (math.isfinite(tolerance_um) and tolerance_um > 0):
         raise InputError("--tolerance-um", f"must be a positive number (got {tolerance_um})")
     if max_iterations < 0:

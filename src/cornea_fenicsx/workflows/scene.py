@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from dataclasses import dataclass, field
 
 from ..analysis.resolution import ResolutionChoice, choose
@@ -23,6 +22,7 @@ from ..geometry.elevation_map import TopographyParameters
 from ..geometry.grid import MeshParameters
 from ..solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from ..solvers.newton_options import NewtonOptions
+from ..validation import in_range, require, require_choice, require_integer, require_number
 from .reference import check_scene, surface_symmetry
 from .schema import build
 
@@ -43,17 +43,14 @@ class LoadingParameters:
     limbus: str = "clamped"
 
     def __post_init__(self):
-        if not math.isfinite(self.iop_max_mmHg) or not 0 < self.iop_max_mmHg <= 200:
-            raise InputError("iop_max_mmHg", f"must be in (0, 200] mmHg (got {self.iop_max_mmHg})")
-        if not 1 <= self.steps <= 10000:
-            raise InputError("steps", f"must be an integer in 1..10000 (got {self.steps})")
+        require_number(self.iop_max_mmHg, "iop_max_mmHg", f"must be in (0, 200] mmHg (got {self.iop_max_mmHg})",
+                       0, 200, lo_open=True)
+        require_integer(self.steps, "steps", f"must be an integer in 1..10000 (got {self.steps})", 1, 10000)
         levels = self.iop_mmHg
-        if any(not math.isfinite(v) or not 0 < v <= 200 for v in levels):
-            raise InputError("iop_mmHg", "levels must be finite and in (0, 200] mmHg")
-        if any(b <= a for a, b in zip(levels, levels[1:])):
-            raise InputError("iop_mmHg", "levels must be strictly increasing")
-        if self.limbus not in LIMBUS_KINDS:
-            raise InputError("limbus", f"must be one of {', '.join(LIMBUS_KINDS)} (got {self.limbus!r})")
+        require(all(in_range(v, 0, 200, lo_open=True) for v in levels), "iop_mmHg",
+                "levels must be finite and in (0, 200] mmHg")
+        require(all(b > a for a, b in zip(levels, levels[1:])), "iop_mmHg", "levels must be strictly increasing")
+        require_choice(self.limbus, "limbus", LIMBUS_KINDS)
 
     def levels(self) -> list[float]:
         if self.iop_mmHg:
@@ -77,12 +74,11 @@ class SolverParameters:
     dynamic_relaxation: DynamicRelaxationOptions = field(default_factory=DynamicRelaxationOptions)
 
     def __post_init__(self):
-        if self.method not in SOLVER_METHODS:
-            raise InputError("method", f"must be one of {', '.join(SOLVER_METHODS)} (got {self.method!r})")
-        if not 0 <= self.max_cutbacks <= 30:
-            raise InputError("max_cutbacks", f"must be an integer in 0..30 (got {self.max_cutbacks})")
-        if not 1 <= self.max_substeps <= 100000:
-            raise InputError("max_substeps", f"must be an integer in 1..100000 (got {self.max_substeps})")
+        require_choice(self.method, "method", SOLVER_METHODS)
+        require_integer(self.max_cutbacks, "max_cutbacks", f"must be an integer in 0..30 (got {self.max_cutbacks})",
+                        0, 30)
+        require_integer(self.max_substeps, "max_substeps",
+                        f"must be an integer in 1..100000 (got {self.max_substeps})", 1, 100000)
 
 
 @dataclass(frozen=True)

@@ -41,16 +41,24 @@ def apply_overrides(table: dict, overrides: list[str]) -> dict:
 
 
 def read_table(path: Path) -> dict:
+    """The scene file's TOML table. A file with no table or key (empty, or only comments and
+    blank lines) is refused: it is far more likely a truncated or wrong file than a request
+    for the default scene, and `--set` overrides do not make it one (write `[loading]` for
+    the defaults)."""
     path = Path(path)
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            table = tomllib.load(fh)
     except FileNotFoundError:
         raise InputError(str(path), "no such scene file") from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(str(path), f"is not valid TOML ({err})") from None
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(str(path), f"cannot be read ({err})") from None
+    if not table:
+        raise InputError(str(path), "the scene file is empty (no table or key); give at least one "
+                         "section, e.g. [loading]")
+    return table
 
 
 def load_scene(path: Path, overrides: list[str] = ()) -> Scene:

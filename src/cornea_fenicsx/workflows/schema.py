@@ -20,9 +20,13 @@ def _check_value(value, tp, key):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(key, f"must be a number (got {value!r})")
-        if not math.isfinite(value):
-            raise InputError(key, f"must be finite (got {value!r})")
-        return float(value)
+        try:
+            number = float(value)  # an integer beyond the float range overflows
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise InputError(key, f"must be finite (got {value!r:.40})")
+        return number
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(key, f"must be an integer (got {value!r})")

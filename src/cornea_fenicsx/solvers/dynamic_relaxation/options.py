@@ -3,19 +3,19 @@ The algorithm they steer is described in `solver.py`."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Optional
 
 from ...errors import InputError
+from ...validation import require, require_bool, require_choice, require_integer, require_number
 
 _MASS = ("gershgorin", "block", "cfl")
 _DAMPING = ("rayleigh", "kinetic")
 _MASS_SCALE = ("bound", "lanczos")
 
 
-def _finite_positive(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+def _quoted(choices) -> str:
+    return " | ".join(f'"{c}"' for c in choices)
 
 
 @dataclass(frozen=True)
@@ -73,54 +73,34 @@ class DynamicRelaxationOptions:
     cfl_rule: str = "3d"
 
     def __post_init__(self):
-        if not _finite_positive(self.time_step):
-            raise InputError("time_step", "a finite number > 0")
+        require_number(self.time_step, "time_step", "a finite number > 0", 0, lo_open=True)
         for name in ("rtol", "atol"):
-            x = getattr(self, name)
-            if not (isinstance(x, (int, float)) and not isinstance(x, bool)
-                    and math.isfinite(x) and x >= 0):
-                raise InputError(name, "a finite number >= 0")
-        if self.rtol == 0 and self.atol == 0:
-            raise InputError("rtol", "rtol and atol must not both be 0")
-        if (not isinstance(self.max_iterations, int) or isinstance(self.max_iterations, bool)
-                or self.max_iterations < 1):
-            raise InputError("max_iterations", "an integer >= 1")
-        if self.mass not in _MASS:
-            raise InputError("mass", " | ".join(f'"{m}"' for m in _MASS))
-        if self.cfl_rule not in ("paper", "3d"):
-            raise InputError("cfl_rule", '"paper" (rho = E dt^2 / h_min^2) | "3d" (rho = E dt^2 sum_i 1/h_i^2)')
-        if self.damping not in _DAMPING:
-            raise InputError("damping", " | ".join(f'"{d}"' for d in _DAMPING))
+            require_number(getattr(self, name), name, "a finite number >= 0", 0)
+        require(self.rtol != 0 or self.atol != 0, "rtol", "rtol and atol must not both be 0")
+        require_integer(self.max_iterations, "max_iterations", "an integer >= 1", 1)
+        require_choice(self.mass, "mass", _MASS, _quoted(_MASS))
+        require_choice(self.cfl_rule, "cfl_rule", ("paper", "3d"),
+                       '"paper" (rho = E dt^2 / h_min^2) | "3d" (rho = E dt^2 sum_i 1/h_i^2)')
+        require_choice(self.damping, "damping", _DAMPING, _quoted(_DAMPING))
         self.refresh_interval  # validates mass_refresh
-        if not (_finite_positive(self.safety) and self.safety >= 1):
-            raise InputError("safety", "a finite number >= 1")
-        if not (_finite_positive(self.damping_limit) and self.damping_limit < 2):
-            raise InputError("damping_limit", "a number in (0, 2)")
-        if not (_finite_positive(self.refresh_growth) and self.refresh_growth > 1):
-            raise InputError("refresh_growth", "a finite number > 1")
-        if not (_finite_positive(self.divergence_factor) and self.divergence_factor > 1):
-            raise InputError("divergence_factor", "a finite number > 1")
-        if (not isinstance(self.stagnation_iterations, int) or isinstance(self.stagnation_iterations, bool)
-                or self.stagnation_iterations < 1):
-            raise InputError("stagnation_iterations", "an integer >= 1")
-        if self.mass_scale not in _MASS_SCALE:
-            raise InputError("mass_scale", " | ".join(f'"{m}"' for m in _MASS_SCALE))
+        require_number(self.safety, "safety", "a finite number >= 1", 1)
+        require_number(self.damping_limit, "damping_limit", "a number in (0, 2)", 0, 2, lo_open=True, hi_open=True)
+        require_number(self.refresh_growth, "refresh_growth", "a finite number > 1", 1, lo_open=True)
+        require_number(self.divergence_factor, "divergence_factor", "a finite number > 1", 1, lo_open=True)
+        require_integer(self.stagnation_iterations, "stagnation_iterations", "an integer >= 1", 1)
+        require_choice(self.mass_scale, "mass_scale", _MASS_SCALE, _quoted(_MASS_SCALE))
         if self.mass_scale == "lanczos" and self.mass == "cfl":
             raise InputError("mass_scale", '"lanczos" scales the tangent-based masses: '
                              'mass = "gershgorin" or "block"')
-        if (not isinstance(self.lanczos_steps, int) or isinstance(self.lanczos_steps, bool)
-                or self.lanczos_steps < 2):
-            raise InputError("lanczos_steps", "an integer >= 2")
-        if not isinstance(self.mass_per_solve, bool):
-            raise InputError("mass_per_solve", "true or false")
+        require_integer(self.lanczos_steps, "lanczos_steps", "an integer >= 2", 2)
+        require_bool(self.mass_per_solve, "mass_per_solve")
 
     @property
     def refresh_interval(self) -> Optional[int]:
         """N of "every:N"; None for "never" and "on-growth"."""
         allowed = '"never" | "on-growth" | "every:N" with an integer N >= 1'
         r = self.mass_refresh
-        if not isinstance(r, str):
-            raise InputError("mass_refresh", allowed)
+        require(isinstance(r, str), "mass_refresh", allowed)
         if r in ("never", "on-growth"):
             return None
         if r.startswith("every:"):
