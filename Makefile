@@ -24,8 +24,10 @@ demo: $(STAMP)
 test: test-serial test-parallel
 
 # pytest exits 5 when no test ran: that is a failure here, as any other non-zero status.
+# One MPI rank per test, spread over two pytest-xdist workers (the machines have 2 cores);
+# loadscope keeps a module's tests, and so its module-scoped model fixtures, on one worker.
 test-serial: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider tests
+	$(PY) -m pytest -q -p no:cacheprovider -n 2 --dist loadscope tests
 
 test-parallel: $(STAMP)
 	$(MPIRUN) -n 2 $(PY) -m pytest -q -p no:cacheprovider tests -m "not serial" -x
