@@ -121,7 +121,10 @@ def test_cli_unload_writes_a_runnable_scene(tmp_path):
     assert res.returncode == 0, res.stderr
     measured = np.load(moved / "unloaded_nodes.npz")["measured_nodes"]
     X = np.load(moved / "unloaded_nodes.npz")["nodes"]
-    u = np.load(tmp_path / "run" / "solution.npz")["displacement"][-1]
+    sol = np.load(tmp_path / "run" / "solution.npz")
+    ijs, half = sol["node_grid_index"], small_scene().mesh.n_meridian // 2
+    solved = {"full": True, "half": ijs[:, 0] >= half, "quarter": (ijs[:, 0] >= half) & (ijs[:, 1] >= half)}
+    u = sol["displacement"][-1][solved[str(sol["solved_part"])]]  # the whole cornea's rows of the part
     assert np.linalg.norm(X + u - measured, axis=1).max() <= TOL
 
 

@@ -17,9 +17,11 @@ import numpy as np
 from ..errors import InputError, SolverFailure
 from ..results import files as out
 from ..results import plots
+from ..results.mirror import mirror_vectors, whole_grid
 from ..results.restart import RestartState, load_restart, write_restart
 from .console import InterruptFlag, Interrupted, Progress
 from .factories import build_model, make_solver, versions
+from .reference import scene_geometry
 from .scene import Scene
 from .scene_io import scene_to_toml
 
@@ -60,6 +62,7 @@ class Job:
         self.steps: list[dict] = [] if restart is None else list(restart.steps)
         self.displacements: list[np.ndarray] = [] if restart is None else list(restart.displacements)
         self.t0 = time.perf_counter()
+        self._whole = None  # the whole cornea's grid, when a reduced model is mirrored
 
     def run(self) -> dict:
         self.model = model = build_model(self.scene, self.comm)
@@ -156,11 +159,26 @@ class Job:
         report["dofs"] = int(imap.size_global * model.V.dofmap.index_map_bs)
         return report
 
+    @property
+    def mirrored(self) -> bool:
+        """Whether what the user sees is reflected from a reduced model onto the whole cornea."""
+        return self.scene.output.mirror and self.model.cmesh.grid.params.symmetry != "full"
+
+    def _shown(self, displacements):
+        """(grid, displacements) as shown: the whole cornea when mirrored, else the part solved."""
+        part = self.model.cmesh.grid
+        if not self.mirrored:
+            return part, displacements
+        if self._whole is None:  # built once: every level rewrites the tables
+            self._whole = whole_grid(scene_geometry(self.scene), part)
+        return self._whole, mirror_vectors(part, displacements)
+
     def _write_tables(self, status: str, failure: str | None = None) -> dict:
         scene, model = self.scene, self.model
         summary = {"schema": SUMMARY_SCHEMA, "status": status, "failure": failure,
                    "scene": scene.to_dict(), "versions": versions(),
                    "mpi_ranks": self.comm.size, "mesh": self._mesh_report(),
+                   "solved_part": model.cmesh.grid.params.symmetry, "mirrored": self.mirrored,
                    "trusses": model.trusswork.counts if model.trusses is not None else
                    {"total": 0, "collagen": 0, "crosslink": 0},
                    "steps": self.steps, "wall_s": time.perf_counter() - self.t0}
@@ -169,8 +187,11 @@ class Job:
         out.write_json(self.outdir / "summary.json", summary)
         out.write_curve_csv(self.outdir / "curve.csv", self.steps)
         iop = np.array([s["iop_mmHg"] for s in self.steps])
-        disp = np.array(self.displacements) if self.displacements else np.zeros((0, len(model.cmesh.grid.nodes), 3))
-        out.write_npz(self.outdir / "solution.npz", iop_mmHg=iop, displacement=disp)
+        part = model.cmesh.grid
+        disp = np.array(self.displacements) if self.displacements else np.zeros((0, len(part.nodes), 3))
+        grid, disp = self._shown(disp)
+        out.write_npz(self.outdir / "solution.npz", iop_mmHg=iop, displacement=disp,
+                      node_grid_index=grid.node_ijs, solved_part=np.array(part.params.symmetry))
         return summary
 
     def _finish(self, failure, interrupted=False) -> dict | None:
@@ -178,24 +199,25 @@ class Job:
             return None
         status = "interrupted" if interrupted else ("completed" if failure is None else "failed")
         summary = self._write_tables(status, None if failure is None else str(failure))
-        grid = self.model.cmesh.grid
-        if self.scene.output.plots and self.steps:
+        if not self.steps:
+            return summary
+        grid, final = self._shown(self.displacements[-1])
+        if self.scene.output.plots:
             plots.plot_iop_apex(self.outdir / "iop_apex.png", self.steps,
                                 f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, "
                                 f"N_L={grid.params.n_layers}")
-            plots.plot_si_profile(self.outdir / "si_profile.png", grid,
-                                  self.displacements[-1], self.steps[-1]["iop_mmHg"])
-        if self.scene.output.clinical and self.steps:
-            summary["clinical"] = self._clinical(grid)
+            plots.plot_si_profile(self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"])
+        if self.scene.output.clinical:
+            summary["clinical"] = self._clinical(grid, final)
             out.write_json(self.outdir / "summary.json", summary)
         return summary
 
-    def _clinical(self, grid) -> dict:
+    def _clinical(self, grid, displacement) -> dict:
         from ..analysis.clinical import clinical_report, clinical_states
 
         try:
-            states = clinical_states(grid, self.displacements[-1])
-            report = clinical_report(grid, self.displacements[-1], self.scene.damage.active, states)
+            states = clinical_states(grid, displacement)
+            report = clinical_report(grid, displacement, self.scene.damage.active, states)
             if self.scene.output.plots:
                 plots.plot_clinical_maps(self.outdir, states)
             return report

@@ -22,7 +22,7 @@ from ..geometry.elevation_map import TopographyParameters
 from ..geometry.grid import MeshParameters
 from ..solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from ..solvers.newton_options import NewtonOptions
-from ..validation import in_range, require, require_choice, require_integer, require_number
+from ..validation import in_range, require, require_bool, require_choice, require_integer, require_number
 from .reference import check_scene, surface_symmetry
 from .schema import build
 
@@ -85,11 +85,18 @@ class SolverParameters:
 class OutputParameters:
     """fields: write ParaView fields (VTX displacement + damage, VTU trusses and anterior
     surface); plots: write PNGs; clinical: keratometry and pachymetry in summary.json (and
-    their maps when plots are on)."""
+    their maps when plots are on); mirror: a reduced (half, quarter) model's solution.npz,
+    SI profile and clinical outputs cover the whole cornea, reflected from the part solved
+    (results/mirror.py); false: the part solved only. (The fields/ still show the part.)"""
 
     fields: bool = True
     plots: bool = True
     clinical: bool = True
+    mirror: bool = True
+
+    def __post_init__(self):
+        for name in ("fields", "plots", "clinical", "mirror"):
+            require_bool(getattr(self, name), name)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,55 @@
+"""Results of a reduced (half or quarter) model shown on the whole cornea, by reflection.
+
+A half model solves x >= 0 (grid i >= N_M/2), a quarter x, y >= 0 (also j >= N_M/2); every
+scene that allows one is mirror-symmetric about those planes (workflows/scene.py,
+`cheapest_symmetry`). A node of the whole grid takes the values of its mirror image in the
+solved part: positions and displacements change the sign of x about x = 0 (u_x is odd there)
+and of y about y = 0; scalars are even. Nodes on a plane are their own image, so nothing is
+duplicated. Pure numpy, in grid order (geometry/grid.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..geometry.grid import StructuredGrid, build_grid
+
+
+def whole_grid_indices(n_meridian: int, n_layers: int) -> np.ndarray:
+    """(i, j, s) of every node of the whole grid, in grid order (i fastest, then j, then s)."""
+    s, j, i = np.meshgrid(np.arange(n_layers + 1), np.arange(n_meridian + 1), np.arange(n_meridian + 1),
+                          indexing="ij")
+    return np.stack([i.ravel(), j.ravel(), s.ravel()], axis=1).astype(np.int64)
+
+
+def mirror_map(part: StructuredGrid) -> tuple[np.ndarray, np.ndarray]:
+    """(source, sign): for every node of the whole grid, the index of its image in `part` and
+    the (n, 3) signs of a vector's components there (-1 for x mirrored about x = 0, etc.)."""
+    n, nl = part.params.n_meridian, part.params.n_layers
+    ijs = whole_grid_indices(n, nl)
+    lo_i, lo_j = part.node_ijs[:, 0].min(), part.node_ijs[:, 1].min()
+    ni, nj = n + 1 - lo_i, n + 1 - lo_j
+    flip_i, flip_j = ijs[:, 0] < lo_i, ijs[:, 1] < lo_j
+    i = np.where(flip_i, n - ijs[:, 0], ijs[:, 0])
+    j = np.where(flip_j, n - ijs[:, 1], ijs[:, 1])
+    source = (i - lo_i) + ni * ((j - lo_j) + nj * ijs[:, 2])
+    sign = np.ones((len(ijs), 3))
+    sign[flip_i, 0] = -1.0
+    sign[flip_j, 1] = -1.0
+    return source, sign
+
+
+def mirror_vectors(part: StructuredGrid, values: np.ndarray) -> np.ndarray:
+    """A vector field at the part's nodes, (..., n_part, 3), on the whole grid's nodes."""
+    source, sign = mirror_map(part)
+    return np.asarray(values)[..., source, :] * sign
+
+
+def whole_grid(geometry, part: StructuredGrid) -> StructuredGrid:
+    """The whole cornea's grid whose nodes are the part's reflected (so a reference given node
+    by node is mirrored too); `part` itself when it is the whole grid."""
+    if part.params.symmetry == "full":
+        return part
+    params = dataclasses.replace(part.params, symmetry="full", reference_nodes="")
+    return build_grid(geometry, params, nodes=mirror_vectors(part, part.nodes))
