@@ -141,3 +141,18 @@ def test_vtu_fields_decode_to_the_solution(small_runs):
     surface, n_pts, n_cells = _read_vtu(out / "fields" / "anterior_surface.vtu")
     assert surface["connectivity"].max() == n_pts - 1 and len(surface["types"]) == n_cells
     assert np.all(np.isfinite(surface["thickness_mm"])) and np.all(surface["thickness_mm"] > 0.4)
+
+
+def test_quarter_fields_show_the_whole_cornea(small_runs):
+    """A quarter model's ParaView files hold the whole cornea, equal to the full model's:
+    the trusses (forces of symmetry-plane trusses restored to their whole area) and the
+    anterior surface."""
+    full, quarter = small_runs["serial"], small_runs["quarter"]
+    for pattern in ("trusses_*.vtu", "anterior_surface.vtu"):
+        a, n_a, c_a = _read_vtu(sorted((quarter / "fields").glob(pattern))[-1])
+        b, n_b, c_b = _read_vtu(sorted((full / "fields").glob(pattern))[-1])
+        assert (n_a, c_a) == (n_b, c_b) and a.keys() == b.keys()
+        for name in a:
+            np.testing.assert_allclose(a[name], b[name], rtol=1e-7, atol=1e-10, err_msg=f"{pattern}: {name}")
+    assert (quarter / "fields" / "displacement.bp").is_dir()
+    assert json.loads((quarter / "summary.json").read_text())["mirrored"] is True

@@ -39,3 +39,19 @@ def test_the_whole_grid_is_returned_as_it_is():
     full = build_grid(CorneaGeometry(), MeshParameters(6, 3, "full"))
     assert whole_grid(CorneaGeometry(), full) is full
     assert np.array_equal(mirror_map(full)[0], np.arange(len(full.nodes)))
+
+
+@pytest.mark.parametrize("part", ["half", "quarter"])
+def test_every_truss_of_the_whole_cornea_has_its_image_in_the_part(part):
+    from cornea_fenicsx.microstructure import build_trusswork
+    from cornea_fenicsx.results.mirror import mirror_truss_map
+
+    geometry = CorneaGeometry()
+    reduced = build_grid(geometry, MeshParameters(8, 3, part))
+    whole = whole_grid(geometry, reduced)
+    part_tw, whole_tw = build_trusswork(reduced), build_trusswork(whole)
+    index, ratio = mirror_truss_map(reduced, part_tw, whole_tw)
+    np.testing.assert_array_equal(whole_tw.kind, part_tw.kind[index])
+    np.testing.assert_allclose(whole_tw.length_mm, part_tw.length_mm[index], rtol=1e-12)
+    assert set(np.unique(ratio)) == {1.0, 2.0}  # halved in a symmetry plane, restored here
+    assert np.all(np.bincount(index, minlength=len(part_tw.kind)) >= 1)

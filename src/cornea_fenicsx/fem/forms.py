@@ -51,6 +51,16 @@ def damage_ufl(damage: DamageParameters, X):
     return damage.d_max * ufl.max_value(0.0, 1.0 - rho2 / damage.radius_mm**2)
 
 
+def damage_field(cornea_mesh, degree: int, damage: DamageParameters):
+    """d as a scalar Lagrange Function of `degree` on the mesh (for output; zero when healthy)."""
+    space = dolfinx.fem.functionspace(cornea_mesh.mesh, ("Lagrange", degree))
+    d = dolfinx.fem.Function(space, name="damage")
+    if damage.active:
+        X = ufl.SpatialCoordinate(cornea_mesh.mesh)
+        d.interpolate(dolfinx.fem.Expression(damage_ufl(damage, X), space.element.interpolation_points))
+    return d
+
+
 class CorneaForms:
     """The compiled forms of one model: `residual` (L), `jacobian` (a), `pressure_load` (the
     IOP term alone, for ||F_ext||) and `energy` (the continuum's strain energy).

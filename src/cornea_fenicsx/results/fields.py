@@ -1,27 +1,61 @@
 """The ParaView fields of a run: displacement and damage (VTX, ADIOS2), the trusswork per level
 (VTU + .pvd) and the anterior surface of the last level, written into a temporary folder and
-moved to DIR/fields when the run ends."""
+moved to DIR/fields when the run ends.
+
+Given the whole cornea's grid (`whole`), a reduced model's fields are shown on the whole
+cornea: the displacement and damage on a dolfinx mesh of the whole grid, the trusses of the
+whole trusswork with the part's stretches and forces (results/mirror.py)."""
 
 from __future__ import annotations
 
 import shutil
 from pathlib import Path
 
+import dolfinx
 import dolfinx.io
 
+from ..fem.dofmap import GridDofMap
+from ..fem.forms import damage_field
+from ..fem.mesh import create, with_nodes
+from ..microstructure.trusswork import build_trusswork
 from .files import atomic_write_text
+from .mirror import mirror_truss_map, mirror_vectors
 from .vtk import pvd, truss_vtu, write_anterior_surface
 
 
-class FieldWriter:
-    """ParaView fields, written into a temporary folder and moved to DIR/fields at the end."""
+class _WholeCornea:
+    """The whole cornea's mesh, displacement Function and trusswork, filled from the part."""
 
-    def __init__(self, model, outdir: Path, enabled: bool):
+    def __init__(self, model, geometry, grid):
+        self.part, self.grid, self.comm = model.cmesh.grid, grid, model.cmesh.comm
+        cmesh = with_nodes(create(geometry, grid.params, self.comm), grid.nodes)
+        V = dolfinx.fem.functionspace(cmesh.mesh, ("Lagrange", 1, (3,)))
+        self.u = dolfinx.fem.Function(V, name="displacement")
+        self.damage = damage_field(cmesh, 1, model.damage)
+        self.node_of_dof = GridDofMap(cmesh, V).node_of_dof
+        self.trusses = self.ratio = None
+        if model.trusses is not None:
+            self.trusses = build_trusswork(grid)
+            self.index, self.ratio = mirror_truss_map(self.part, model.trusswork, self.trusses)
+
+    def set(self, displacement):
+        """The whole displacement (every rank) from the part's (rank 0), into the Function."""
+        whole = mirror_vectors(self.part, self.comm.bcast(displacement, root=0))
+        self.u.x.array[:] = whole[self.node_of_dof].ravel()
+        return whole
+
+
+class FieldWriter:
+    """ParaView fields, written into a temporary folder and moved to DIR/fields at the end.
+    whole: (geometry, the whole cornea's grid) to show a reduced model on the whole cornea
+    (vertex-valued models: 'q1', 'q1-sri'), or None to show the part solved."""
+
+    def __init__(self, model, outdir: Path, enabled: bool, whole=None):
         self.model, self.enabled = model, enabled
         self.final = outdir / "fields"
         self.tmp = outdir / ".fields.tmp"
         self.entries = []
-        self.vtx = None
+        self.vtx = self.whole = None
         self.last_displacement = None
         if not enabled:
             return
@@ -30,21 +64,31 @@ class FieldWriter:
             shutil.rmtree(self.tmp, ignore_errors=True)
             self.tmp.mkdir(parents=True)
         comm.barrier()
-        self.vtx = dolfinx.io.VTXWriter(comm, self.tmp / "displacement.bp",
-                                        [model.u, model.damage_function()], engine="BP4")
+        if whole is not None and model.params.degree == 1:
+            self.whole = _WholeCornea(model, *whole)
+            functions = [self.whole.u, self.whole.damage]
+        else:
+            functions = [model.u, model.damage_function()]
+        self.vtx = dolfinx.io.VTXWriter(comm, self.tmp / "displacement.bp", functions, engine="BP4")
 
     def write(self, iop_mmHg: float, displacement) -> None:
+        """The level's fields; `displacement`: the part's, in grid order, on rank 0."""
         if not self.enabled:
             return
+        grid, tw = self.model.cmesh.grid, self.model.trusswork
+        if self.whole is not None:
+            displacement = self.whole.set(displacement)
+            grid, tw = self.whole.grid, self.whole.trusses
         self.last_displacement = displacement
         self.vtx.write(iop_mmHg)
         state = self.model.gather_truss_state()
-        if state is None or displacement is None:
+        if state is None or self.model.cmesh.comm.rank != 0:
             return
-        tw = self.model.trusswork
+        stretch, force = state
+        if self.whole is not None:
+            stretch, force = stretch[self.whole.index], force[self.whole.index] * self.whole.ratio
         name = f"trusses_{len(self.entries):03d}.vtu"
-        text = truss_vtu(self.model.cmesh.grid.nodes, displacement, tw.nodes, tw.kind, *state)
-        atomic_write_text(self.tmp / name, text)
+        atomic_write_text(self.tmp / name, truss_vtu(grid.nodes, displacement, tw.nodes, tw.kind, stretch, force))
         self.entries.append((iop_mmHg, name))
 
     def close(self) -> None:
@@ -56,8 +100,8 @@ class FieldWriter:
             if self.entries:
                 atomic_write_text(self.tmp / "trusses.pvd", pvd(self.entries))
             if self.last_displacement is not None:
-                write_anterior_surface(self.tmp / "anterior_surface.vtu", self.model.cmesh.grid,
-                                       self.last_displacement)
+                grid = self.whole.grid if self.whole is not None else self.model.cmesh.grid
+                write_anterior_surface(self.tmp / "anterior_surface.vtu", grid, self.last_displacement)
             shutil.rmtree(self.final, ignore_errors=True)
             self.tmp.rename(self.final)
         comm.barrier()

@@ -53,3 +53,19 @@ def whole_grid(geometry, part: StructuredGrid) -> StructuredGrid:
         return part
     params = dataclasses.replace(part.params, symmetry="full", reference_nodes="")
     return build_grid(geometry, params, nodes=mirror_vectors(part, part.nodes))
+
+
+def mirror_truss_map(part: StructuredGrid, part_trusses, whole_trusses) -> tuple[np.ndarray, np.ndarray]:
+    """(index, area_ratio): for every truss of the whole grid's trusswork, its image in the
+    part's trusswork, and the ratio of their reference areas (2 where the part's truss lies in a
+    symmetry plane and carries half the area, else 1), which restores the whole truss's force."""
+    source, _ = mirror_map(part)
+    a, b = source[whole_trusses.nodes[:, 0]], source[whole_trusses.nodes[:, 1]]
+    n = len(part.nodes)
+    wanted = np.minimum(a, b) * n + np.maximum(a, b)
+    have = part_trusses.nodes.min(axis=1) * n + part_trusses.nodes.max(axis=1)
+    order = np.argsort(have)
+    index = order[np.minimum(np.searchsorted(have[order], wanted), len(have) - 1)]
+    if not np.array_equal(have[index], wanted):
+        raise ValueError("the trusswork of the part is not the reflection of the whole's")
+    return index, whole_trusses.area_mm2 / part_trusses.area_mm2[index]

@@ -104,7 +104,8 @@ class Job:
 
         scene = self.scene
         levels, start_iop, increment = self._start(model)
-        self.fields = FieldWriter(model, self.outdir, scene.output.fields)
+        whole = (scene_geometry(scene), self._whole_grid()) if self.mirrored else None
+        self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
         progress = Progress(len(levels), self.rank0 and not self.quiet)
         unit = "Newton it." if scene.solver.method == "newton" else "DR it."
         flag = InterruptFlag(self.comm)
@@ -169,9 +170,12 @@ class Job:
         part = self.model.cmesh.grid
         if not self.mirrored:
             return part, displacements
+        return self._whole_grid(), mirror_vectors(part, displacements)
+
+    def _whole_grid(self):
         if self._whole is None:  # built once: every level rewrites the tables
-            self._whole = whole_grid(scene_geometry(self.scene), part)
-        return self._whole, mirror_vectors(part, displacements)
+            self._whole = whole_grid(scene_geometry(self.scene), self.model.cmesh.grid)
+        return self._whole
 
     def _write_tables(self, status: str, failure: str | None = None) -> dict:
         scene, model = self.scene, self.model

@@ -86,8 +86,8 @@ class OutputParameters:
     """fields: write ParaView fields (VTX displacement + damage, VTU trusses and anterior
     surface); plots: write PNGs; clinical: keratometry and pachymetry in summary.json (and
     their maps when plots are on); mirror: a reduced (half, quarter) model's solution.npz,
-    SI profile and clinical outputs cover the whole cornea, reflected from the part solved
-    (results/mirror.py); false: the part solved only. (The fields/ still show the part.)"""
+    fields, SI profile and clinical outputs cover the whole cornea, reflected from the part
+    solved (results/mirror.py); false: the part solved only."""
 
     fields: bool = True
     plots: bool = True
