@@ -155,7 +155,7 @@ def _cornea_apex(n_m, n_l, kind, element, matrix=None, levels=(7.5, 15.0, 22.5, 
 
 
 def _fbar(n_m, n_l):
-    g = build_grid(CorneaGeometry(), MeshParameters(n_m, n_l))
+    g = build_grid(CorneaGeometry(), MeshParameters(n_m, n_l, "full"))
     return float(shape_factors(g.nodes, g.hexes).mean())
 
 

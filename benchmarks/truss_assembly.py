@@ -80,7 +80,7 @@ def bench_one(n_m: int, n_l: int, repeats: int) -> dict:
     import dolfinx.fem.petsc as fp
 
     t0 = time.perf_counter()
-    cm = create(CorneaGeometry(), MeshParameters(n_m, n_l))
+    cm = create(CorneaGeometry(), MeshParameters(n_m, n_l, "full"))
     t_mesh = time.perf_counter() - t0
     model = CorneaModel(cm, params=ModelParameters(kind="coupled"))
     tr = model.trusses

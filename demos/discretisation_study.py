@@ -40,7 +40,7 @@ LEVELS = [2.5 * k for k in range(1, 13)]  # 2.5 .. 30 mmHg
 
 
 def mean_shape_factor(n_m: int, n_l: int, geometry=CorneaGeometry()) -> float:
-    grid = build_grid(geometry, MeshParameters(n_m, n_l))
+    grid = build_grid(geometry, MeshParameters(n_m, n_l, "full"))
     return mesh_report(grid, geometry)["mean_shape_factor"]
 
 

@@ -52,7 +52,7 @@ def test_small_mesh_within_the_limit_is_built():
 
 def test_memory_limit_refuses_check_with_the_estimate():
     line = assert_refused(cornea("check", "demos/healthy-inflation.toml", env=SMALL_LIMIT),
-                          "mesh: N_M=26, N_L=3 (full) needs about ", "more than the 0.01 GiB available")
+                          "mesh: N_M=26, N_L=3 (quarter) needs about ", "more than the 0.01 GiB available")
     estimate = float(line.split("needs about ")[1].split()[0])
     assert 0.1 < estimate < 1.0
     assert_refused(cornea("check", "demos/healthy-inflation.toml", env={"CORNEA_MEMORY_LIMIT_GIB": "plenty"}),
@@ -68,7 +68,7 @@ def test_memory_limit_refuses_check_with_the_estimate():
 def test_memory_limit_refuses_every_scene_command_before_writing(command, args, tmp_path):
     out = tmp_path / ("model.npz" if command == "export" else "out")
     proc = cornea(command, "demos/healthy-inflation.toml", "-o", str(out), *args, env=SMALL_LIMIT)
-    assert_refused(proc, "mesh: N_M=26, N_L=3 (full) needs about ", "0.01 GiB available")
+    assert_refused(proc, "mesh: N_M=26, N_L=3 (quarter) needs about ", "0.01 GiB available")
     assert not out.exists()
 
 

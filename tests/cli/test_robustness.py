@@ -53,7 +53,7 @@ def test_interrupted_then_restarted_run_equals_uninterrupted(scene, tmp_path, ra
     assert res.returncode == 0, res.stderr
     a = np.load(full / "solution.npz")["displacement"]
     b = np.load(part / "solution.npz")["displacement"]
-    assert a.shape == b.shape == (6, 5 * 5 * 4, 3)
+    assert a.shape == b.shape == (6, 9 * 9 * 4, 3)  # the quarter solved, the whole cornea shown
     np.testing.assert_allclose(b[-1], a[-1], rtol=0, atol=1e-10 * np.abs(a[-1]).max())
     assert _summary(part)["status"] == "completed"
 

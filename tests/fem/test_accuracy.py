@@ -48,7 +48,7 @@ def test_thick_sphere_reference_is_converged_and_has_the_lame_limit():
 
 
 def test_spherical_cap_columns_are_radial_and_limbus_is_a_cone():
-    grid = build_grid(spherical_cap_geometry(R_O, T), MeshParameters(8, 3))
+    grid = build_grid(spherical_cap_geometry(R_O, T), MeshParameters(8, 3, "full"))
     centre = np.array([0.0, 0.0, -R_O])
     radius = np.linalg.norm(grid.nodes - centre, axis=1)
     s = grid.node_ijs[:, 2]
@@ -183,7 +183,7 @@ def _apex_15(small_model, n_m, n_l):
 
 
 def _fbar(n_m, n_l):
-    grid = build_grid(CorneaGeometry(), MeshParameters(n_m, n_l))
+    grid = build_grid(CorneaGeometry(), MeshParameters(n_m, n_l, "full"))
     return float(shape_factors(grid.nodes, grid.hexes).mean())
 
 

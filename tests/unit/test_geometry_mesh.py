@@ -63,7 +63,7 @@ def test_fig2a_counts_and_reduced_variants():
 
 
 def test_mesh_reproduces_table1():
-    grid = build_grid(GEO, MeshParameters(24, 3))
+    grid = build_grid(GEO, MeshParameters(24, 3, "full"))
     rep = mesh_report(grid, GEO)
     assert rep["apex_elevation_mm"] == pytest.approx(2.48, abs=0.10)
     assert rep["central_thickness_mm"] == pytest.approx(0.57, rel=0.01)
@@ -74,7 +74,7 @@ def test_mesh_reproduces_table1():
 
 @pytest.mark.parametrize("n_m, n_l", [(24, 3), (40, 5), (12, 1)])
 def test_every_corner_jacobian_is_positive(n_m, n_l):
-    grid = build_grid(GEO, MeshParameters(n_m, n_l))
+    grid = build_grid(GEO, MeshParameters(n_m, n_l, "full"))
     sj = corner_scaled_jacobians(grid.nodes, grid.hexes)
     assert sj.min() > 0
     assert mesh_report(grid, GEO)["min_scaled_jacobian"] == pytest.approx(sj.min())
@@ -93,7 +93,7 @@ def _edge_vectors(grid, axis):
 
 
 def test_grid_lines_follow_nt_si_at_centre_and_limbus_at_rim():
-    grid = build_grid(GEO, MeshParameters(26, 3))
+    grid = build_grid(GEO, MeshParameters(26, 3, "full"))
     n = 26
     for axis, ref in ((0, np.array([1.0, 0.0])), (1, np.array([0.0, 1.0]))):
         mid, unit, a, b = _edge_vectors(grid, axis)

@@ -12,7 +12,7 @@ from cornea_fenicsx.results.plots import plot_thickness_map
 from cornea_fenicsx.analysis.pachymetry import thickness_map
 
 GEO = CorneaGeometry()
-GRID = build_grid(GEO, MeshParameters(26, 3))
+GRID = build_grid(GEO, MeshParameters(26, 3, "full"))
 
 
 def sphere_points(radius_mm, r_max=5.3, n=41):
@@ -71,7 +71,7 @@ def test_kmax_locates_a_local_steepening():
     # base: Table 1 radii with a normal prolate asphericity p = 0.8 (Q = −0.2). Table 1's
     # p = 1.5 is oblate: its tangential power rises to 57.7 D at r = 4 mm, above the bump's.
     geo = CorneaGeometry(anterior_asphericity=0.8)
-    pts = optics.anterior_points(build_grid(geo, MeshParameters(26, 3))).copy()
+    pts = optics.anterior_points(build_grid(geo, MeshParameters(26, 3, "full"))).copy()
     base = optics.kmax(optics.fit_anterior_surface(pts))
     pts[:, 2] += _bump(pts[:, 0], pts[:, 1])
     surface = optics.fit_anterior_surface(pts)

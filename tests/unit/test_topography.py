@@ -85,7 +85,7 @@ def test_noisy_map_leaves_the_noise_as_residual(tmp_path):
     for surface in (fit.anterior, fit.posterior):
         assert surface.rms_mm == pytest.approx(sigma, rel=0.2)
         assert surface.radius_x_mm == pytest.approx(7.8 if surface is fit.anterior else 6.6, abs=0.05)
-    grid = build_grid(fit, MeshParameters(16, 3))
+    grid = build_grid(fit, MeshParameters(16, 3, "full"))
     assert corner_scaled_jacobians(grid.nodes, grid.hexes).min() > 0
 
 
@@ -106,7 +106,7 @@ def test_fitted_derivatives_match_finite_differences(tmp_path):
 
 
 def test_fitted_geometry_drives_the_mesher(exact_fit):
-    params = MeshParameters(26, 3)
+    params = MeshParameters(26, 3, "full")
     grid = build_grid(exact_fit, params)
     assert corner_scaled_jacobians(grid.nodes, grid.hexes).min() > 0
     # same grid as the equivalent biconic CorneaGeometry: the interface is the same

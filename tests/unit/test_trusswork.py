@@ -159,7 +159,7 @@ def _box_stack(a, h, n_l):
                       for k in range(n_l)])
     cell_ijk = np.array([(0, 0, k + 1) for k in range(n_l)])
     # n_meridian = 2 only sets w_M = 1/2 here; the cell geometry is the box
-    return StructuredGrid(MeshParameters(2, n_l), nodes, ijs, hexes, cell_ijk, {})
+    return StructuredGrid(MeshParameters(2, n_l, "full"), nodes, ijs, hexes, cell_ijk, {})
 
 
 def test_cell_kinds_odd_and_even():

@@ -22,9 +22,9 @@ def test_every_demo_is_recorded():
 @pytest.mark.serial  # the partition changes the round-off, not the answer (cli tests: serial = MPI)
 @pytest.mark.parametrize("name", sorted(RECORDED))
 def test_demo_apex_displacements_unchanged(name, tmp_path):
-    summary, _ = commands.run(ROOT / "demos" / name, NO_OUTPUTS, tmp_path / "out", None, True, MPI.COMM_WORLD)
     expected = RECORDED[name]
+    part = [f'mesh.symmetry="{expected["symmetry"]}"']  # the part recorded (demos may say "auto")
+    summary, _ = commands.run(ROOT / "demos" / name, NO_OUTPUTS + part, tmp_path / "out", None, True, MPI.COMM_WORLD)
     assert [s["iop_mmHg"] for s in summary["steps"]] == expected["iop_mmHg"]
-    assert summary["mesh"]["symmetry"] == expected["symmetry"]
     apex = [s["apex_displacement_mm"] for s in summary["steps"]]
     assert apex == pytest.approx(expected["apex_displacement_mm"], abs=1e-12, rel=0)

@@ -138,9 +138,9 @@ def test_too_large_a_scene_is_refused_with_estimate_and_limit(monkeypatch):
     with pytest.raises(InputError) as err:
         check(DEMO, [])
     msg = str(err.value)
-    assert msg.startswith("mesh: N_M=26, N_L=3 (full) needs about ") and "0.01 GiB available" in msg
+    assert msg.startswith("mesh: N_M=26, N_L=3 (quarter) needs about ") and "0.01 GiB available" in msg
     monkeypatch.setenv(memory.LIMIT_ENV, "64")
-    huge = ["mesh.n_meridian=100000000"]
+    huge = ["mesh.n_meridian=100000000", 'mesh.symmetry="full"']
     with pytest.raises(InputError, match=r"needs about [0-9.e+]+ GiB, more than the 64 GiB"):
         check(DEMO, huge)
     monkeypatch.setenv(memory.LIMIT_ENV, "inf")
@@ -150,7 +150,7 @@ def test_too_large_a_scene_is_refused_with_estimate_and_limit(monkeypatch):
 def test_check_line_gives_the_estimate(monkeypatch):
     monkeypatch.setenv(memory.LIMIT_ENV, "22.1")
     line = check(DEMO, [])
-    assert line.startswith(f"{DEMO}: valid (coupled, N_M=26, N_L=3, symmetry full, newton; memory ~")
+    assert line.startswith(f"{DEMO}: valid (coupled, N_M=26, N_L=3, symmetry auto -> quarter, newton; memory ~")
     assert line.endswith(" GiB of 22.1 GiB)")
     quarter = check(DEMO, ['mesh.symmetry="quarter"', 'solver.newton.linear_solver="gmres-gamg"'])
     assert float(quarter.split("memory ~")[1].split()[0]) < float(line.split("memory ~")[1].split()[0])

@@ -61,7 +61,8 @@ def test_invalid_override_exits_2(override, key, capsys):
 
 def test_demo_scene_is_the_papers_calibration_case():
     s = load_scene(DEMO)
-    assert (s.mesh.n_meridian, s.mesh.n_layers, s.mesh.symmetry) == (26, 3, "full")
+    assert (s.mesh.n_meridian, s.mesh.n_layers, s.mesh.symmetry) == (26, 3, "auto")
+    assert s.resolved_mesh.symmetry == "quarter"  # the paper's cornea, solved on the quarter it allows
     assert s.loading.limbus == "clamped" and s.loading.levels()[-1] == 30.0 and len(s.loading.levels()) >= 10
     assert (s.materials.collagen.k1_MPa, s.materials.crosslink.epsilon_MPa, s.materials.matrix.bulk_MPa) == (1.8, 0.01, 5.0)
 

@@ -38,7 +38,7 @@ class MeshParameters:
 
     n_meridian: int = 26
     n_layers: int = 3
-    symmetry: str = "full"  # full | half (x >= 0) | quarter (x >= 0, y >= 0) | auto
+    symmetry: str = "auto"  # auto (the smallest part the scene allows) | full | half (x >= 0) | quarter (x, y >= 0)
     reference_nodes: str = ""  # .npz of node coordinates in grid order replacing the geometry's (reference.py)
     resolution: str = "manual"  # manual | auto
     target_error: float = 0.01  # relative apex-displacement error for resolution = "auto" (1 = 100 %)
