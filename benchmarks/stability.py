@@ -5,7 +5,7 @@ For each severity d_max in {0, 0.5, 0.8, 0.9, 0.95, 0.99, 1} (demos/keratoconus.
 (N_M = 26, N_L = 3; N_M = 12 with --quick) is pressurised through IOP 5, 10, ..., 40 mmHg by
 each solver:
 
-  newton-lu         Newton + LU (MUMPS), backtracking line search (the default)
+  newton-lu         Newton + LU (MUMPS), backtracking line search (the default before "direct": LDLᵀ where the tangent is symmetric)
   dr-rayleigh       dynamic relaxation, Gershgorin mass, Rayleigh damping (the DR default)
   dr-kinetic        dynamic relaxation, Gershgorin mass, kinetic damping
   dr-block-lanczos  dynamic relaxation, block mass scaled by Lanczos (not with --quick)

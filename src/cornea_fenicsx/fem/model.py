@@ -12,7 +12,6 @@ from __future__ import annotations
 import dolfinx
 import dolfinx.fem.petsc as fp
 import numpy as np
-import ufl
 from petsc4py import PETSc
 
 from ..constitutive.damage import DamageParameters
@@ -20,11 +19,11 @@ from ..constitutive.materials import Materials
 from ..microstructure.trusswork import build_trusswork
 from .boundary import boundary_conditions, dirichlet_dofs
 from .dofmap import GridDofMap
-from .forms import CorneaForms, damage_ufl
+from .forms import CorneaForms, damage_field
 from .mesh import CorneaMesh
 from .nullspace import rigid_body_modes
 from .observables import ModelObservables
-from .parameters import MMHG_TO_MPA, ModelParameters, check_limbus
+from .parameters import MMHG_TO_MPA, SYMMETRIC_TANGENT_LIMBUS, ModelParameters, check_limbus
 from .truss_assembly import TrussAssembler
 
 
@@ -72,6 +71,26 @@ class CorneaModel(ModelObservables):
     def load_parameter(self) -> float:
         """The IOP in MPa: what the load stepping varies."""
         return float(self.pressure.value)
+
+    @property
+    def tangent_is_symmetric(self) -> bool:
+        """Whether the assembled tangent J is symmetric (to round-off), so that Newton's direct
+        solver may factor it as LDLᵀ (`solvers/newton_options.py`): True for the limbus
+        'clamped' and 'pinned', False for 'roller'.
+
+        The ECM, the VB fibres and the trusses derive from a stored energy (symmetric second
+        derivatives), and the Dirichlet rows and columns are unit ones. The follower IOP load
+        is not the gradient of a potential in general: its tangent has an antisymmetric part,
+        a line integral of p (Δu × δu) along the boundary of the loaded posterior surface. It
+        vanishes when that boundary does not move: clamped and pinned both fix the posterior
+        limbus ring, and on a symmetry plane both u and δu lie in the plane, like the edge, so
+        the triple product is zero. The load is then p times the derivative of the enclosed
+        volume, and on bilinear facets with 2x2 Gauss points (exact for its biquadratic
+        integrand) the discrete tangent is symmetric too ('q2' measured alike). With the
+        'roller' limbus the ring slides (u.nu = 0 only): the load is not conservative and J is
+        not symmetric. tests/fem/test_tangent_symmetry.py measures ||J - J^T||_F / ||J||_F for
+        every kind, limbus and symmetry: ~1e-16 clamped and pinned, ~5e-6 roller at 15 mmHg."""
+        return self.limbus in SYMMETRIC_TANGENT_LIMBUS
 
     def set_iop_mmHg(self, iop_mmHg: float) -> None:
         self.pressure.value = iop_mmHg * MMHG_TO_MPA
@@ -152,12 +171,7 @@ class CorneaModel(ModelObservables):
 
     def damage_function(self):
         """The damage field d as a scalar Function in the displacement's degree (for output)."""
-        space = dolfinx.fem.functionspace(self.cmesh.mesh, ("Lagrange", self.params.degree))
-        d = dolfinx.fem.Function(space, name="damage")
-        if self.damage.active:
-            X = ufl.SpatialCoordinate(self.cmesh.mesh)
-            d.interpolate(dolfinx.fem.Expression(damage_ufl(self.damage, X), space.element.interpolation_points))
-        return d
+        return damage_field(self.cmesh, self.params.degree, self.damage)
 
     def close(self) -> None:
         """Destroy the PETSc objects the model owns (the truss tangent's COO matrix)."""

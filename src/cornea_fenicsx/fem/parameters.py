@@ -11,6 +11,9 @@ from ..validation import require_choice, require_integer
 MMHG_TO_MPA = 1.33322e-4
 MODEL_KINDS = ("coupled", "ecm-only", "variance-based")
 LIMBUS_KINDS = ("clamped", "pinned", "roller")
+# the supports that fix the loaded surface's boundary, so the follower IOP is conservative and
+# the tangent symmetric (CorneaModel.tangent_is_symmetric, tests/fem/test_tangent_symmetry.py)
+SYMMETRIC_TANGENT_LIMBUS = ("clamped", "pinned")
 ELEMENTS = ("q1", "q1-sri", "q2")
 
 

@@ -1,8 +1,9 @@
 """Newton's method via PETSc SNES (newtonls + line search) on a model of `protocol.Model`.
 
 The options are `newton_options.NewtonOptions`; each solver puts them under its own prefix, in
-the global database only while its SNES reads them (`petsc_options.py`). `close()` destroys the SNES, the
-Jacobian and the vectors.
+the global database only while its SNES reads them (`petsc_options.py`). The direct solver's
+factorisation follows the model's `tangent_is_symmetric` (LDLᵀ or LU; `newton_options.py`).
+`close()` destroys the SNES, the Jacobian and the vectors.
 """
 
 from __future__ import annotations
@@ -29,7 +30,10 @@ class NewtonSolver:
 
     def __init__(self, model, options: NewtonOptions = NewtonOptions(), predictor: bool = True):
         """predictor: start each step from the linear extrapolation of the last two converged
-        states (`stepping.LinearPredictor`) instead of the last one."""
+        states (`stepping.LinearPredictor`) instead of the last one.
+        InputError (before anything is allocated) for linear_solver 'ldlt' on a model whose
+        tangent is not symmetric."""
+        self._petsc_options = options.to_petsc(bool(model.tangent_is_symmetric))
         self.model, self.options = model, options
         self.predictor = LinearPredictor(model, predictor)
         self.J = model.create_matrix()
@@ -42,7 +46,6 @@ class NewtonSolver:
         snes.setOptionsPrefix(self.prefix)
         snes.setFunction(lambda s, x, b: model.residual(x, b), self.b)
         snes.setJacobian(lambda s, x, J, P: model.jacobian(x, J), self.J, self.J)
-        self._petsc_options = options.to_petsc()
         with petsc_options.scoped(self.prefix, self._petsc_options):
             snes.setFromOptions()
             snes.getKSP().setFromOptions()

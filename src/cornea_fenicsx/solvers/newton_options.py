@@ -1,18 +1,27 @@
 """Newton's method on the cornea model: its options (pure Python, validated with the scene).
 
-Linear solvers: 'lu' (MUMPS, default: the tangent is indefinite-prone, so no Cholesky/CG) or
-'gmres-gamg' (GMRES + GAMG with the rigid-body near-nullspace, for large meshes). Any PETSc
-option can be added (scene `solver.newton.petsc_options`, or `--set`); each solver sets them
-under its own prefix (`petsc_options.py`).
+Linear solvers (all direct ones MUMPS):
+- 'direct' (default): LDLᵀ where the model's tangent is symmetric (`Model.tangent_is_symmetric`:
+  limbus clamped or pinned), LU where it is not (roller);
+- 'ldlt': MUMPS's symmetric indefinite factorisation (PETSc pc 'cholesky'; the tangent may be
+  indefinite, so no CG) with METIS ordering (ICNTL(7) = 5: MUMPS's automatic choice for it,
+  AMF, made it slower than LU). Half LU's factor entries and flops on the healthy demo
+  (docs/performance.md). Refused (InputError, when `NewtonSolver` is built) on a model whose
+  tangent is not symmetric;
+- 'lu': MUMPS LU, always;
+- 'gmres-gamg': GMRES + GAMG with the rigid-body near-nullspace, for large meshes.
+Any PETSc option can be added (scene `solver.newton.petsc_options`, or `--set`); each solver
+sets them under its own prefix (`petsc_options.py`), and they override the above.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..errors import InputError
 from ..validation import require, require_choice, require_integer, require_number
 
-LINEAR_SOLVERS = ("lu", "gmres-gamg")
+LINEAR_SOLVERS = ("direct", "lu", "ldlt", "gmres-gamg")
 LINE_SEARCHES = ("bt", "basic", "l2", "cp")
 
 
@@ -20,7 +29,7 @@ LINE_SEARCHES = ("bt", "basic", "l2", "cp")
 class NewtonOptions:
     """SNES settings. Converged when ||R||_2 <= max(atol, rtol ||R_0||_2) (R_0 at the step's start).
 
-    jacobian_lag: rebuild the Jacobian (and its LU) every this many iterations of a step
+    jacobian_lag: rebuild the Jacobian (and its factorisation) every this many iterations of a step
     (PETSc -snes_lag_jacobian; every step starts with a fresh one). 1 is Newton's method;
     2 trades quadratic convergence for fewer factorisations: more iterations, less time
     (measured in docs/performance.md)."""
@@ -30,7 +39,7 @@ class NewtonOptions:
     max_iterations: int = 25
     stagnation_window: int = 6         # diverged if ||R|| fell by < 10 % over this many iterations
     jacobian_lag: int = 1
-    linear_solver: str = "lu"
+    linear_solver: str = "direct"
     line_search: str = "bt"
     petsc_options: dict = field(default_factory=dict)
 
@@ -45,13 +54,30 @@ class NewtonOptions:
         require_choice(self.line_search, "line_search", LINE_SEARCHES)
         require(isinstance(self.petsc_options, dict), "petsc_options", "must be a table of PETSc option = value")
 
-    def to_petsc(self) -> dict:
+    def factorisation(self, symmetric: bool) -> str | None:
+        """The direct factorisation this solver uses on a model whose tangent is (not) symmetric:
+        'ldlt', 'lu', or None (an iterative solver). InputError for 'ldlt' on a tangent that is
+        not symmetric (LDLᵀ would factor its upper triangle only: a wrong Newton direction)."""
+        if self.linear_solver == "direct":
+            return "ldlt" if symmetric else "lu"
+        if self.linear_solver == "ldlt" and not symmetric:
+            raise InputError("solver.newton.linear_solver", "'ldlt' needs a symmetric tangent (limbus "
+                             "clamped or pinned); use 'direct' or 'lu'")
+        return self.linear_solver if self.linear_solver in ("lu", "ldlt") else None
+
+    def to_petsc(self, symmetric: bool) -> dict:
+        """The PETSc options (keys without a prefix) for a model whose tangent is `symmetric`
+        (`Model.tangent_is_symmetric`); the scene's petsc_options override them."""
+        factorisation = self.factorisation(symmetric)
         opts = {"snes_type": "newtonls", "snes_linesearch_type": self.line_search,
                 "snes_rtol": self.rtol, "snes_atol": self.atol, "snes_stol": 0.0,
                 "snes_max_it": self.max_iterations, "snes_divergence_tolerance": -1,
                 "snes_lag_jacobian": self.jacobian_lag}
-        if self.linear_solver == "lu":
+        if factorisation == "lu":
             opts.update({"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"})
+        elif factorisation == "ldlt":
+            opts.update({"ksp_type": "preonly", "pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps",
+                         "mat_mumps_icntl_7": 5})
         else:
             opts.update({"ksp_type": "gmres", "ksp_rtol": 1e-10, "ksp_max_it": 3000,
                          "ksp_gmres_restart": 100, "pc_type": "gamg"})

@@ -14,6 +14,8 @@ class Model(Protocol):
     comm                 its MPI communicator (mpi4py)
     state                the current displacement as a PETSc Vec (read only; see set_state)
     load_parameter       the current load p (the IOP in MPa): the load path's coordinate
+    tangent_is_symmetric  whether jacobian() gives a symmetric J at every state and load (to
+                         round-off): the direct solver then factors it as LDLᵀ, else LU
     set_state(x)         make x the current displacement
     residual(x, b)       b = R(x) = internal − external forces, Dirichlet rows x − g
     jacobian(x, J)       J = dR/du at x, unit rows and columns for Dirichlet dofs
@@ -27,6 +29,7 @@ class Model(Protocol):
     comm: object
     state: object
     load_parameter: float
+    tangent_is_symmetric: bool
 
     def set_state(self, x) -> None: ...
     def residual(self, x, b) -> None: ...

@@ -87,7 +87,11 @@ def _float(value) -> float:
 
 
 def solver_key(method: str, linear_solver: str) -> str:
-    return "dynamic-relaxation" if method == "dynamic-relaxation" else linear_solver
+    """The fit's solver: 'direct' and 'ldlt' are counted as 'lu' (not refitted: LDLᵀ's factor has
+    half LU's entries, docs/performance.md, so for it the estimate is an upper bound)."""
+    if method == "dynamic-relaxation":
+        return "dynamic-relaxation"
+    return "lu" if linear_solver in ("direct", "ldlt") else linear_solver
 
 
 def estimate_bytes(size: MeshSize, element: str = "q1", solver: str = "lu", ranks: int = 1) -> float:
@@ -201,7 +205,7 @@ def check_scene_memory(scene, comm=None) -> MemoryCheck:
         _, need, limit = max(comm.allgather((need / limit if limit > 0 else math.inf, need, limit)))
     mesh = scene.resolved_mesh
     advice = "use a coarser mesh, a symmetric part"
-    if scene.solver.method == "newton" and scene.solver.newton.linear_solver == "lu":
+    if solver_key(scene.solver.method, scene.solver.newton.linear_solver) == "lu":
         advice += ', solver.newton.linear_solver = "gmres-gamg"'
     require_fits(need, limit, f"N_M={mesh.n_meridian}, N_L={mesh.n_layers} ({mesh.symmetry})",
                  advice + " or more nodes")

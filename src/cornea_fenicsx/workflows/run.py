@@ -66,11 +66,13 @@ class Job:
 
     def run(self) -> dict:
         self.model = model = build_model(self.scene, self.comm)
-        solver = make_solver(self.scene, model)
         try:
-            failure, interrupted = self._solve(model, solver)
+            solver = make_solver(self.scene, model)
+            try:
+                failure, interrupted = self._solve(model, solver)
+            finally:
+                solver.close()
         finally:
-            solver.close()
             model.close()
         summary = self._finish(failure, interrupted is not None)
         if failure is not None:

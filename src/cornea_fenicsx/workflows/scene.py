@@ -16,7 +16,7 @@ from ..analysis.resolution import ResolutionChoice, choose
 from ..constitutive.damage import DamageParameters
 from ..constitutive.materials import Materials
 from ..errors import InputError
-from ..fem.parameters import LIMBUS_KINDS, ModelParameters
+from ..fem.parameters import LIMBUS_KINDS, SYMMETRIC_TANGENT_LIMBUS, ModelParameters
 from ..geometry.biconic import CorneaGeometry
 from ..geometry.elevation_map import TopographyParameters
 from ..geometry.grid import MeshParameters
@@ -125,6 +125,9 @@ class Scene:
                 raise InputError("mesh.resolution", "'auto' is for the ecm-only and variance-based models: the "
                                  "coupled model's mesh sets its f-bar, part of its physics; allowed: 'manual'")
             self.resolution_choice  # raises InputError if no mesh meets the target
+        if self.solver.newton.linear_solver == "ldlt" and self.loading.limbus not in SYMMETRIC_TANGENT_LIMBUS:
+            raise InputError("solver.newton.linear_solver", f"'ldlt' needs a symmetric tangent (limbus "
+                             f"{' or '.join(SYMMETRIC_TANGENT_LIMBUS)}); use 'direct' or 'lu'")
 
     @functools.cached_property  # (frozen: computed once, then read by every resolved_mesh)
     def resolution_choice(self) -> ResolutionChoice | None:
