@@ -99,6 +99,14 @@ def _index_ranges(params: MeshParameters):
     return np.arange(lo_i, n + 1), np.arange(lo_j, n + 1)
 
 
+def node_indices(params: MeshParameters) -> np.ndarray:
+    """(i, j, s) of every node of the part `params` describes, in grid order (i fastest, then
+    j, then s)."""
+    irange, jrange = _index_ranges(params)
+    s_idx, j_idx, i_idx = np.meshgrid(np.arange(params.n_layers + 1), jrange, irange, indexing="ij")
+    return np.stack([i_idx.ravel(), j_idx.ravel(), s_idx.ravel()], axis=1)
+
+
 def build_grid(geometry: CorneaGeometry, params: MeshParameters,
                nodes: np.ndarray | None = None) -> StructuredGrid:
     """The grid of `geometry`; `nodes` (grid order), if given, replace its node positions
@@ -107,10 +115,8 @@ def build_grid(geometry: CorneaGeometry, params: MeshParameters,
         raise ValueError("mesh symmetry 'auto' must be resolved by the scene before meshing")
     n, nl = params.n_meridian, params.n_layers
     irange, jrange = _index_ranges(params)
-    ni, nj, ns = len(irange), len(jrange), nl + 1
-    # node order: i fastest, then j, then s
-    s_idx, j_idx, i_idx = np.meshgrid(np.arange(ns), jrange, irange, indexing="ij")
-    ijs = np.stack([i_idx.ravel(), j_idx.ravel(), s_idx.ravel()], axis=1)
+    ni, nj = len(irange), len(jrange)
+    ijs = node_indices(params)
 
     u = -1.0 + 2.0 * ijs[:, 0] / n
     v = -1.0 + 2.0 * ijs[:, 1] / n

@@ -13,21 +13,14 @@ import dataclasses
 
 import numpy as np
 
-from ..geometry.grid import StructuredGrid, build_grid
-
-
-def whole_grid_indices(n_meridian: int, n_layers: int) -> np.ndarray:
-    """(i, j, s) of every node of the whole grid, in grid order (i fastest, then j, then s)."""
-    s, j, i = np.meshgrid(np.arange(n_layers + 1), np.arange(n_meridian + 1), np.arange(n_meridian + 1),
-                          indexing="ij")
-    return np.stack([i.ravel(), j.ravel(), s.ravel()], axis=1).astype(np.int64)
+from ..geometry.grid import StructuredGrid, build_grid, node_indices
 
 
 def mirror_map(part: StructuredGrid) -> tuple[np.ndarray, np.ndarray]:
     """(source, sign): for every node of the whole grid, the index of its image in `part` and
     the (n, 3) signs of a vector's components there (-1 for x mirrored about x = 0, etc.)."""
-    n, nl = part.params.n_meridian, part.params.n_layers
-    ijs = whole_grid_indices(n, nl)
+    n = part.params.n_meridian
+    ijs = node_indices(dataclasses.replace(part.params, symmetry="full"))
     lo_i, lo_j = part.node_ijs[:, 0].min(), part.node_ijs[:, 1].min()
     ni, nj = n + 1 - lo_i, n + 1 - lo_j
     flip_i, flip_j = ijs[:, 0] < lo_i, ijs[:, 1] < lo_j
