@@ -14,7 +14,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 # The one place the wheel's bootstrap runs: it must precede every dolfinx/petsc4py import,
-# and every submodule import passes through this package's __init__ first.
-import dolfinx_solver  # noqa: F401
+# and every submodule import passes through this package's __init__ first. It loads mpi4py
+# (MPI_Init), so a plot worker (results/plot_worker.py), which draws figures with numpy and
+# matplotlib only, skips it: it is then no MPI process, also when its parent runs under mpirun.
+if os.environ.get("CORNEA_PLOT_WORKER") != "1":
+    import dolfinx_solver  # noqa: F401
 
 __version__ = "0.1.0"

@@ -51,9 +51,10 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
-def write_npz(path: Path, **arrays) -> None:
+def write_npz(path: Path, compress: bool = True, **arrays) -> None:
+    """compress=False for a file rewritten at every level (deflate costs ~7x the write)."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    (np.savez_compressed if compress else np.savez)(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue())
 
 

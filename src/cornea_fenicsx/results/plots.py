@@ -1,5 +1,7 @@
-"""The PNG figures of a run, each written atomically; call on one rank. matplotlib's Agg
-backend (no screen) is selected on first use."""
+"""The PNG figures of a run, each written atomically; call on one rank (or in the plot worker,
+`plot_worker.py`). They are drawn on matplotlib's Agg canvas (`matplotlib.figure.Figure`, no
+pyplot: no global state, no screen) with fixed layouts: `bbox_inches="tight"` would draw every
+figure twice to measure it, and a run's figures are the same every time."""
 
 from __future__ import annotations
 
@@ -12,40 +14,49 @@ from ..analysis.clinical import ZONE_MM
 from ..analysis.optics import power_map
 from .files import atomic_write_bytes
 
+DPI = 130
+# axes and colour bar rectangles (left, bottom, width, height) in figure fractions
+_MAP_AXES, _MAP_COLORBAR = (0.13, 0.11, 0.64, 0.80), (0.80, 0.11, 0.035, 0.80)
+_PLOT_AXES = (0.15, 0.13, 0.80, 0.78)
 
-def save_figure(fig, path: Path) -> None:
+
+def figure(size_in, rect=None):
+    """A Figure on the Agg canvas (matplotlib imported here, on first use) and its axes at
+    `rect`, or with the default subplot layout when rect is None."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size_in)
+    ax = fig.add_axes(rect) if rect is not None else fig.add_subplot()
+    return fig, ax
+
+
+def save_figure(fig, path: Path, tight: bool = True) -> None:
+    """Write fig as PNG atomically. tight: crop to the drawn extent (draws the figure twice);
+    the run's own figures have fixed layouts and pass False."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight" if tight else None)
     atomic_write_bytes(path, buf.getvalue())
 
 
 def finish_map(fig, ax, path: Path, title: str) -> None:
-    """Label an en-face map (x NT, y SI, equal axes), title it, write it atomically, close it."""
-    import matplotlib.pyplot as plt
-
+    """Label an en-face map (x NT, y SI, equal axes), title it and write it atomically."""
     ax.set_aspect("equal")
     ax.set_xlabel("x, nasal-temporal (mm)")
     ax.set_ylabel("y, superior-inferior (mm)")
     ax.set_title(title)
-    save_figure(fig, path)
-    plt.close(fig)
+    save_figure(fig, path, tight=False)
 
 
 def plot_iop_apex(path: Path, steps: list[dict], title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     iop = [0.0] + [s["iop_mmHg"] for s in steps]
     apex = [0.0] + [s["apex_displacement_mm"] for s in steps]
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig, ax = figure((5, 4), _PLOT_AXES)
     ax.plot(apex, iop, "o-")
     ax.set_xlabel("apex displacement (mm)")
     ax.set_ylabel("IOP (mmHg)")
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    save_figure(fig, path)
-    plt.close(fig)
+    save_figure(fig, path, tight=False)
 
 
 def si_section(grid, displacement: np.ndarray | None):
@@ -66,40 +77,31 @@ def si_section(grid, displacement: np.ndarray | None):
 
 
 def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+    fig, ax = figure((7, 3.2), (0.10, 0.15, 0.86, 0.74))
     for label, disp, style in (("reference", None, "--"), (f"{iop_mmHg:g} mmHg", displacement, "-")):
         for name, (y, z) in si_section(grid, disp).items():
             ax.plot(y, z, style, color="k" if disp is None else "tab:red", lw=1,
                     label=label if name == "anterior" else None)
     ax.set_xlabel("y, superior-inferior (mm)")
     ax.set_ylabel("z (mm)")
-    ax.set_aspect("equal")
+    ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="lower center")
     ax.set_title("SI meridian section")
-    save_figure(fig, path)
-    plt.close(fig)
+    save_figure(fig, path, tight=False)
 
 
 def plot_power_map(path, power_map, title: str, marker=None) -> None:
     """PNG of the map with a colour bar in dioptres (0.5 D bands, steep = red, as topographers
     draw them); `marker` (x, y) mm marks e.g. Kmax. Written atomically; call on one rank."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     p = power_map.power_D
     lo, hi = np.nanmin(p), np.nanmax(p)
     step = max(0.5, 0.5 * np.ceil((hi - lo) / 30 / 0.5))  # at most ~30 bands
     levels = np.arange(np.floor(lo / step) * step, hi + step, step)
     if len(levels) < 2:
         levels = np.array([lo - 0.5 * step, lo + 0.5 * step])
-    fig, ax = plt.subplots(figsize=(5.5, 4.6))
+    fig, ax = figure((5.5, 4.6), _MAP_AXES)
     cs = ax.contourf(power_map.x_mm, power_map.y_mm, p, levels=levels, cmap="jet")
-    fig.colorbar(cs, ax=ax, label=f"{power_map.kind} power (D)")
+    fig.colorbar(cs, cax=fig.add_axes(_MAP_COLORBAR), label=f"{power_map.kind} power (D)")
     if marker is not None:
         ax.plot(*marker, "k+", ms=12, mew=2)
     finish_map(fig, ax, path, title)
@@ -109,14 +111,10 @@ def plot_thickness_map(path, pachymetry, title: str,
                        zone_diameter_mm: float | None = None) -> None:
     """PNG of the thickness map in µm (the clinical unit) with the thinnest point (of the
     zone) marked. Written atomically (temporary file, then rename); call on one rank."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     t_um = 1000.0 * pachymetry.thickness_mm
-    fig, ax = plt.subplots(figsize=(5.5, 4.6))
+    fig, ax = figure((5.5, 4.6), _MAP_AXES)
     cs = ax.contourf(pachymetry.x_mm, pachymetry.y_mm, t_um, levels=20, cmap="viridis")  # nice steps
-    fig.colorbar(cs, ax=ax, label="thickness (µm)")
+    fig.colorbar(cs, cax=fig.add_axes(_MAP_COLORBAR), label="thickness (µm)")
     thin = pachymetry.thinnest(zone_diameter_mm)
     ax.plot(thin.x_mm, thin.y_mm, "r+", ms=12, mew=2, label=f"thinnest {1000 * thin.thickness_mm:.1f} µm")
     ax.legend(loc="upper right", fontsize=8)
@@ -124,11 +122,7 @@ def plot_thickness_map(path, pachymetry, title: str,
 
 
 def plot_fit(path: Path, data, result) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig, ax = figure((5, 4), _PLOT_AXES)
     if data.sd_mm is not None:
         ax.errorbar(data.apex_mm, data.iop_mmHg, xerr=data.sd_mm, fmt="o", label="data")
     else:
@@ -138,16 +132,20 @@ def plot_fit(path: Path, data, result) -> None:
     ax.set_ylabel("IOP (mmHg)")
     ax.legend()
     ax.grid(alpha=0.3)
-    save_figure(fig, path)
-    plt.close(fig)
+    save_figure(fig, path, tight=False)
 
 
-def plot_clinical_maps(outdir: Path, states: dict) -> None:
-    """power_{axial,tangential}_{label}.png and pachymetry_{label}.png of each clinical state
-    (`analysis.clinical.clinical_states`), Kmax marked on the tangential map."""
-    for label, (surf, thick) in states.items():
-        for kind in ("axial", "tangential"):
-            pm = power_map(surf.surface, kind, diameter_mm=ZONE_MM)
-            marker = (surf.kmax.x_mm, surf.kmax.y_mm) if kind == "tangential" else None
-            plot_power_map(outdir / f"power_{kind}_{label}.png", pm, f"{kind} power, {label}", marker)
+CLINICAL_MAPS = ("axial", "tangential", "pachymetry")
+
+
+def plot_clinical_map(outdir: Path, label: str, state, kind: str) -> None:
+    """One map of a clinical state (`analysis.clinical.anterior_state`: the anterior surface
+    analysed and the pachymetry), kind in CLINICAL_MAPS: power_{axial,tangential}_{label}.png
+    (Kmax marked on the tangential map) or pachymetry_{label}.png."""
+    surf, thick = state
+    if kind == "pachymetry":
         plot_thickness_map(outdir / f"pachymetry_{label}.png", thick, f"thickness, {label}", ZONE_MM)
+        return
+    pm = power_map(surf.surface, kind, diameter_mm=ZONE_MM)
+    marker = (surf.kmax.x_mm, surf.kmax.y_mm) if kind == "tangential" else None
+    plot_power_map(outdir / f"power_{kind}_{label}.png", pm, f"{kind} power, {label}", marker)

@@ -25,8 +25,9 @@ class RestartState:
 
 def write_restart(path: Path, scene_toml: str, steps, displacements, iop_mmHg, increment) -> None:
     """DIR/restart.npz after a converged level: the scene as run, the steps and displacements so
-    far, the IOP reached and the sub-step size to go on with."""
-    write_npz(path, scene_toml=np.array(scene_toml), steps_json=np.array(json.dumps(steps)),
+    far, the IOP reached and the sub-step size to go on with. Not compressed: it is rewritten
+    at every level."""
+    write_npz(path, compress=False, scene_toml=np.array(scene_toml), steps_json=np.array(json.dumps(steps)),
               displacements=np.array(displacements), iop_mmHg=np.array(iop_mmHg),
               increment=np.array(increment))
 

@@ -8,6 +8,7 @@ solution.npz are rewritten, so a failed run keeps the converged steps' results.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import time
 from pathlib import Path
@@ -16,7 +17,8 @@ import numpy as np
 
 from ..errors import InputError, SolverFailure
 from ..results import files as out
-from ..results import plots
+from ..results.plot_worker import Plotter, drawing_processes
+from ..results.plots import CLINICAL_MAPS
 from ..results.mirror import mirror_vectors, whole_grid
 from ..results.restart import RestartState, load_restart, write_restart
 from .console import InterruptFlag, Interrupted, Progress
@@ -63,18 +65,39 @@ class Job:
         self.displacements: list[np.ndarray] = [] if restart is None else list(restart.displacements)
         self.t0 = time.perf_counter()
         self._whole = None  # the whole cornea's grid, when a reduced model is mirrored
+        self._mesh_info = None
+        self._final = None  # (grid, displacement, clinical state) shown for the last level
+        # where the run's wall time goes (summary.json "timings_s"; benchmarks/overhead.py)
+        self.timings = {"model_s": 0.0, "solve_s": 0.0, "outputs_s": 0.0}
+
+    @contextlib.contextmanager
+    def _timed(self, key: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[key] += time.perf_counter() - t0
 
     def run(self) -> dict:
-        self.model = model = build_model(self.scene, self.comm)
+        # the plot workers start first: they import matplotlib while the model is built
+        self.drawing = drawing_processes(self.comm.size)
+        self.plotter = Plotter(self.drawing > 0) if self.rank0 and self.scene.output.plots else None
         try:
-            solver = make_solver(self.scene, model)
+            with self._timed("model_s"):
+                self.model = model = build_model(self.scene, self.comm)
             try:
-                failure, interrupted = self._solve(model, solver)
+                solver = make_solver(self.scene, model)
+                try:
+                    failure, interrupted = self._solve(model, solver)
+                finally:
+                    solver.close()
             finally:
-                solver.close()
-        finally:
-            model.close()
-        summary = self._finish(failure, interrupted is not None)
+                model.close()
+            summary = self._finish(failure, interrupted is not None)
+        except BaseException:
+            if self.plotter is not None:
+                self.plotter.abort()
+            raise
         if failure is not None:
             raise SolverFailure(str(failure) + f"; results of the converged steps are in {self.outdir}"
                                 f" (resume with --restart {self.outdir})")
@@ -106,8 +129,13 @@ class Job:
 
         scene = self.scene
         levels, start_iop, increment = self._start(model)
-        whole = (scene_geometry(scene), self._whole_grid()) if self.mirrored else None
-        self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
+        with self._timed("outputs_s"):
+            whole = (scene_geometry(scene), self._whole_grid()) if self.mirrored else None
+            if self.rank0 and scene.output.clinical:  # needs no solve: its maps are drawn during it
+                self._reference_state = self._clinical_state(None)
+                if self.plotter is not None:
+                    self.plotter.submit_batch(self._map_jobs("reference", self._reference_state))
+            self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
         progress = Progress(len(levels), self.rank0 and not self.quiet)
         unit = "Newton it." if scene.solver.method == "newton" else "DR it."
         flag = InterruptFlag(self.comm)
@@ -118,6 +146,7 @@ class Job:
             progress.update(rec, unit)
             flag.check(len(self.steps))
 
+        outputs_before, t0 = self.timings["outputs_s"], time.perf_counter()
         try:
             ramp(levels, model.set_iop_mmHg, solver, start_iop=start_iop, start_increment=increment,
                  max_cutbacks=scene.solver.max_cutbacks, max_substeps=scene.solver.max_substeps,
@@ -129,7 +158,10 @@ class Job:
         finally:
             progress.close()
             flag.restore()
-        self.fields.close()
+            # the levels' outputs are timed inside the ramp (on_level): the rest is the solve
+            self.timings["solve_s"] += time.perf_counter() - t0 - (self.timings["outputs_s"] - outputs_before)
+        with self._timed("outputs_s"):
+            self.fields.close()
         return failure, interrupted
 
     def _record(self, rec) -> None:
@@ -142,10 +174,16 @@ class Job:
         if rec.extra and any(rec.extra):
             step["solver"] = rec.extra
         self.steps.append(step)
-        disp = model.gather_displacement()
+        with self._timed("outputs_s"):
+            self._write_level(rec)
+
+    def _write_level(self, rec) -> None:
+        disp = self.model.gather_displacement()
         self.fields.write(rec.iop_mmHg, disp)
         if self.rank0:
             self.displacements.append(disp)
+            if len(self.steps) == len(self.scene.loading.levels()):
+                self._submit_final_figures()
             self._write_tables(status="running")
             write_restart(self.outdir / "restart.npz", scene_to_toml(self.scene), self.steps,
                           self.displacements, rec.iop_mmHg, rec.next_increment)
@@ -154,12 +192,15 @@ class Job:
         from ..fem.mesh import mesh_report
 
         scene, model = self.scene, self.model
+        if self._mesh_info is not None:  # every level rewrites the summary
+            return self._mesh_info
         report = mesh_report(model.cmesh.grid, scene.geometry)
         report["symmetry_requested"] = scene.mesh.symmetry
         choice = scene.resolution_choice
         report["resolution"] = choice.report() if choice else {"requested": "manual"}
         imap = model.V.dofmap.index_map  # (q2 has edge, face and cell nodes too)
         report["dofs"] = int(imap.size_global * model.V.dofmap.index_map_bs)
+        self._mesh_info = report
         return report
 
     @property
@@ -179,7 +220,9 @@ class Job:
             self._whole = whole_grid(scene_geometry(self.scene), self.model.cmesh.grid)
         return self._whole
 
-    def _write_tables(self, status: str, failure: str | None = None) -> dict:
+    def _write_tables(self, status: str, failure: str | None = None, final: bool = False) -> dict:
+        """summary.json, curve.csv and solution.npz (compressed when final: rewritten at every
+        level until then)."""
         scene, model = self.scene, self.model
         summary = {"schema": SUMMARY_SCHEMA, "status": status, "failure": failure,
                    "scene": scene.to_dict(), "versions": versions(),
@@ -196,36 +239,70 @@ class Job:
         part = model.cmesh.grid
         disp = np.array(self.displacements) if self.displacements else np.zeros((0, len(part.nodes), 3))
         grid, disp = self._shown(disp)
-        out.write_npz(self.outdir / "solution.npz", iop_mmHg=iop, displacement=disp,
+        out.write_npz(self.outdir / "solution.npz", compress=final, iop_mmHg=iop, displacement=disp,
                       node_grid_index=grid.node_ijs, solved_part=np.array(part.params.symmetry))
         return summary
 
     def _finish(self, failure, interrupted=False) -> dict | None:
         if not self.rank0:
             return None
-        status = "interrupted" if interrupted else ("completed" if failure is None else "failed")
-        summary = self._write_tables(status, None if failure is None else str(failure))
-        if not self.steps:
-            return summary
-        grid, final = self._shown(self.displacements[-1])
-        if self.scene.output.plots:
-            plots.plot_iop_apex(self.outdir / "iop_apex.png", self.steps,
-                                f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, "
-                                f"N_L={grid.params.n_layers}")
-            plots.plot_si_profile(self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"])
-        if self.scene.output.clinical:
-            summary["clinical"] = self._clinical(grid, final)
-            out.write_json(self.outdir / "summary.json", summary)
+        with self._timed("outputs_s"):
+            summary = self._write_results(failure, interrupted)
+        summary["timings_s"] = {**self.timings, "total_s": time.perf_counter() - self.t0}
+        out.write_json(self.outdir / "summary.json", summary)
         return summary
 
-    def _clinical(self, grid, displacement) -> dict:
-        from ..analysis.clinical import clinical_report, clinical_states
+    def _write_results(self, failure, interrupted) -> dict:
+        """The tables, the clinical report and the figures of the converged levels."""
+        status = "interrupted" if interrupted else ("completed" if failure is None else "failed")
+        summary = self._write_tables(status, None if failure is None else str(failure), final=True)
+        if self.steps:
+            if self._final is None:  # the run stopped before its last level
+                self._submit_final_figures()
+            grid, final, final_state = self._final
+            if final_state is not None:
+                summary["clinical"] = self._clinical(grid, final, final_state)
+        if self.plotter is not None:
+            self.plotter.close()  # every figure is written when the run returns
+        return summary
 
+    def _submit_final_figures(self) -> None:
+        """The figures of the last converged level (rank 0), submitted as soon as it is known
+        to be the last, so that they are drawn while the run writes its tables and closes."""
+        grid, final = self._shown(self.displacements[-1])
+        final_state = self._clinical_state(final) if self.scene.output.clinical else None
+        self._final = grid, final, final_state
+        if self.plotter is None:
+            return
+        title = f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, N_L={grid.params.n_layers}"
+        jobs = self._map_jobs("final", final_state) + [
+            ("plot_iop_apex", (self.outdir / "iop_apex.png", list(self.steps), title), 1.0),
+            ("plot_si_profile", (self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"]), 1.0)]
+        self.plotter.submit_batch(jobs, parallel=self.drawing)
+
+    def _map_jobs(self, label: str, state) -> list:
+        """The plot jobs of a clinical state's maps (none for a fit's error); a map costs about
+        twice a line plot."""
+        if not isinstance(state, tuple):
+            return []
+        return [("plot_clinical_map", (self.outdir, label, state, kind), 2.0) for kind in CLINICAL_MAPS]
+
+    def _clinical_state(self, displacement):
+        """The anterior surface analysed and the pachymetry of the shown grid at `displacement`
+        (None: the reference), or the error of a mesh too coarse to fit, as a string."""
+        from ..analysis.clinical import anterior_state
+
+        grid = self._whole_grid() if self.mirrored else self.model.cmesh.grid
         try:
-            states = clinical_states(grid, displacement)
-            report = clinical_report(grid, displacement, self.scene.damage.active, states)
-            if self.scene.output.plots:
-                plots.plot_clinical_maps(self.outdir, states)
-            return report
-        except (ValueError, np.linalg.LinAlgError) as err:  # a mesh too coarse to fit, say
-            return {"error": f"{type(err).__name__}: {err}"}
+            return anterior_state(grid, displacement, grid.params.symmetry)
+        except (ValueError, np.linalg.LinAlgError) as err:
+            return f"{type(err).__name__}: {err}"
+
+    def _clinical(self, grid, displacement, final_state) -> dict:
+        from ..analysis.clinical import clinical_report
+
+        states = {"reference": self._reference_state, "final": final_state}
+        errors = [s for s in states.values() if isinstance(s, str)]
+        if errors:
+            return {"error": errors[0]}
+        return clinical_report(grid, displacement, self.scene.damage.active, states)

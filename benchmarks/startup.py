@@ -1,0 +1,128 @@
+"""Where a whole `cornea run` goes, from the shell's point of view: start-up, model, solve,
+outputs (issue 15: `make demo` <= 2 s, outputs <= 15 % of the wall time).
+
+For each case it runs `cornea run SCENE -o DIR --quiet` as a subprocess, `--repeats` times
+each with outputs on (as shipped) and off (`output.fields/plots/clinical = false`),
+interleaved, and takes the median of each:
+
+  wall_s       wall time around the subprocess, as `make demo` sees it
+  start_up_s   wall_s minus the run's own total (summary.json "timings_s"): the interpreter,
+               the imports (MPI, PETSc, dolfinx) and the scene, before the job starts
+  model_s      mesh from the cache, forms (JIT cache look-up), trusswork, boundary conditions
+  solve_s      the IOP ramp less the per-level outputs
+  outputs_s    in the run: per-level files and fields, the clinical report, the last
+               figures waited for (the plot workers draw the rest beside the solve)
+  outputs_share  (wall_on - wall_off) / wall_on: what the outputs cost the user, contention
+               of the plot workers with the solve included; the issue's measure
+
+plus `cornea check SCENE` (imports and validation only). Writes benchmarks/out/startup.csv
+and docs/figures/startup.png (stacked bars).
+
+    .venv/bin/python benchmarks/startup.py [--repeats 5] [--cases healthy keratoconus full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CORNEA = ROOT / ".venv" / "bin" / "cornea"
+OUT = ROOT / "benchmarks" / "out"
+FIGURE = ROOT / "docs" / "figures" / "startup.png"
+OFF = ["--set", "output.fields=false", "--set", "output.plots=false", "--set", "output.clinical=false"]
+CASES = {
+    "healthy": (ROOT / "demos" / "healthy-inflation.toml", []),
+    "keratoconus": (ROOT / "demos" / "keratoconus.toml", []),
+    "full": (ROOT / "demos" / "healthy-inflation.toml", ["--set", 'mesh.symmetry="full"']),
+}
+PARTS = ("start_up_s", "model_s", "solve_s", "outputs_s")
+
+
+def timed_run(scene: Path, extra: list[str], outdir: Path) -> dict:
+    t0 = time.perf_counter()
+    subprocess.run([str(CORNEA), "run", str(scene), "-o", str(outdir), "--quiet", *extra], check=True)
+    wall = time.perf_counter() - t0
+    timings = json.loads((outdir / "summary.json").read_text())["timings_s"]
+    return {"wall_s": wall, "start_up_s": wall - timings["total_s"], **{k: timings[k] for k in PARTS[1:]}}
+
+
+def check_wall(scene: Path) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([str(CORNEA), "check", str(scene)], check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def median_row(runs: list[dict]) -> dict:
+    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+
+
+def measure(case: str, repeats: int) -> list[dict]:
+    scene, extra = CASES[case]
+    timed_run(scene, extra, OUT / "startup-warm")  # JIT and mesh caches warm, files cached
+    runs = {"on": [], "off": []}
+    for _ in range(repeats):  # interleaved, so a noisy spell hits both alike
+        runs["on"].append(timed_run(scene, extra, OUT / f"startup-{case}-on"))
+        runs["off"].append(timed_run(scene, extra + OFF, OUT / f"startup-{case}-off"))
+    on, off = median_row(runs["on"]), median_row(runs["off"])
+    share = (on["wall_s"] - off["wall_s"]) / on["wall_s"]
+    return [{"case": case, "outputs": label, **row, "outputs_share": share if label == "on" else 0.0,
+             "repeats": repeats} for label, row in (("on", on), ("off", off))]
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 0.5 + 0.45 * len(rows)))
+    ax = fig.add_axes((0.22, 0.2, 0.74, 0.72))
+    labels = [f"{r['case']}, outputs {r['outputs']}" for r in rows]
+    left = [0.0] * len(rows)
+    for part in PARTS:
+        widths = [r[part] for r in rows]
+        ax.barh(labels, widths, left=left, label=part[:-2].replace("_", "-"))
+        left = [a + b for a, b in zip(left, widths)]
+    for k, r in enumerate(rows):
+        if r["outputs"] == "on":
+            ax.text(left[k], k, f"  {r['wall_s']:.2f} s, outputs {100 * r['outputs_share']:.0f} %",
+                    va="center", fontsize=7)
+    ax.set_xlabel("wall time of `cornea run` (s), median")
+    ax.set_xlim(0, 1.25 * max(left))
+    ax.legend(fontsize=7, ncol=4, loc="lower right")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--cases", nargs="+", choices=sorted(CASES), default=list(CASES))
+    args = ap.parse_args(argv)
+    OUT.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for case in args.cases:
+        rows += measure(case, args.repeats)
+        for r in rows[-2:]:
+            print(f"{r['case']:12s} outputs {r['outputs']:3s}: wall {r['wall_s']:.2f} s = "
+                  + " + ".join(f"{p[:-2]} {r[p]:.2f}" for p in PARTS)
+                  + (f"; outputs {100 * r['outputs_share']:.0f} % of the wall time" if r["outputs"] == "on" else ""))
+    check = statistics.median(check_wall(CASES["healthy"][0]) for _ in range(args.repeats))
+    print(f"cornea check (imports, validation): {check:.2f} s")
+    rows.append({"case": "check", "outputs": "-", "wall_s": check, "start_up_s": check,
+                 **{p: 0.0 for p in PARTS[1:]}, "outputs_share": 0.0, "repeats": args.repeats})
+    with open(OUT / "startup.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    plot(rows, FIGURE)
+    print(f"wrote {OUT / 'startup.csv'} and {FIGURE}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,189 @@
+"""Figures drawn in worker processes beside the solve.
+
+A run's figures cost more than its solve if drawn in line: importing matplotlib alone takes
+about as long as the demo's ten Newton levels, and each map ~0.1 s (docs/performance.md). The
+solve uses one core per MPI rank, so on rank 0 a `Plotter` starts worker interpreters at the
+start of the run; they import matplotlib while the model is built and solved, draw the
+reference maps during the solve, and the figures of the last level while the run writes its
+tables. `close()` waits for them, so every figure exists when the run returns.
+
+A worker is `python -m cornea_fenicsx.results.plot_worker` with CORNEA_PLOT_WORKER=1 in its
+environment, which makes the package skip the MPI/PETSc bootstrap (`cornea_fenicsx/__init__`):
+it never loads mpi4py, so it is no MPI process, also under mpirun. Jobs are pickled calls of
+the functions in `plots.py`, sent through the worker's stdin by a writer thread (the parent
+never blocks on a busy worker). CORNEA_PLOT_WORKERS=0 draws in line (same functions, same
+files), e.g. to profile.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import queue
+import subprocess
+import sys
+import threading
+
+WORKER_ENV = "CORNEA_PLOT_WORKER"
+WORKERS_ENV = "CORNEA_PLOT_WORKERS"
+
+
+class PlotFailure(RuntimeError):
+    """A figure could not be drawn (the worker's error, first line)."""
+
+
+def drawing_processes(mpi_ranks: int) -> int:
+    """How many processes draw the figures a run waits for at its end: the cores that rank 0's
+    peers leave (rank 0 itself only waits then), at most 4; 0 to draw in line, without a worker.
+    CORNEA_PLOT_WORKERS=N overrides."""
+    if WORKERS_ENV in os.environ:
+        return max(int(os.environ[WORKERS_ENV]), 0)
+    return min(4, max(1, (os.cpu_count() or 1) - (mpi_ranks - 1)))
+
+
+class _Worker:
+    """One worker interpreter and the thread that feeds its stdin."""
+
+    def __init__(self):
+        env = {**os.environ, WORKER_ENV: "1"}
+        self.process = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, env=env)
+        self.jobs: queue.Queue = queue.Queue()
+        self.thread = threading.Thread(target=self._feed, daemon=True)
+        self.thread.start()
+
+    def _feed(self):
+        stdin = self.process.stdin
+        try:
+            while (job := self.jobs.get()) is not None:
+                pickle.dump(job, stdin, protocol=pickle.HIGHEST_PROTOCOL)
+                stdin.flush()
+        except (BrokenPipeError, OSError):
+            pass  # the worker died: close() reports its error
+        finally:
+            try:
+                stdin.close()
+            except OSError:
+                pass
+
+    def finish(self) -> str | None:
+        """Wait for the worker; None, or its first error (the line naming the exception; a
+        forked drawer's comes before the worker's own)."""
+        self.jobs.put(None)
+        self.thread.join()
+        err = self.process.stderr.read().decode(errors="replace")
+        self.process.stderr.close()
+        if self.process.wait() == 0:
+            return None
+        lines = [ln for ln in err.splitlines() if ln.strip() and not ln[0].isspace()
+                 and not ln.startswith("Traceback")]
+        return lines[0] if lines else f"plot worker exited with status {self.process.returncode}"
+
+    def kill(self) -> None:
+        self.process.kill()
+        self.jobs.put(None)
+        self.thread.join()
+        self.process.wait()
+        self.process.stderr.close()
+
+
+class Plotter:
+    """Draw figures (functions of `plots.py`, by name) in a worker process, or in line when
+    `worker` is False."""
+
+    def __init__(self, worker: bool = True):
+        self._worker = _Worker() if worker else None
+
+    def submit(self, function: str, *args) -> None:
+        """Draw `function(*args)`, in the background: for figures the run does not wait for."""
+        self.submit_batch([(function, args, 1.0)], parallel=1)
+
+    def submit_batch(self, jobs: list, parallel: int = 1) -> None:
+        """Draw the (function, args, cost) jobs in `parallel` processes, forked by the worker
+        (which has matplotlib loaded: a fork starts drawing at once; it is no MPI process, so
+        forking is safe). The jobs are shared out by their costs, longest first."""
+        if self._worker is None:
+            for function, args, _ in jobs:
+                _draw(function, args)
+            return
+        self._worker.jobs.put((max(1, parallel), list(jobs)))
+
+    def close(self) -> None:
+        """Wait until every figure is written; PlotFailure if one could not be."""
+        worker, self._worker = self._worker, None
+        if worker is not None and (error := worker.finish()):
+            raise PlotFailure(f"a figure could not be drawn: {error}")
+
+    def abort(self) -> None:
+        """Stop the worker without waiting for its figures (the run failed otherwise)."""
+        worker, self._worker = self._worker, None
+        if worker is not None:
+            worker.kill()
+
+
+def _draw(function: str, args) -> None:
+    from . import plots
+
+    getattr(plots, function)(*args)
+
+
+def share_out(jobs: list, parallel: int) -> list[list]:
+    """The jobs in `parallel` lists of about equal total cost (longest first, each to the
+    least loaded list), each list in the jobs' own order."""
+    loads, lists = [0.0] * parallel, [[] for _ in range(parallel)]
+    for k in sorted(range(len(jobs)), key=lambda k: -jobs[k][2]):
+        target = loads.index(min(loads))
+        loads[target] += jobs[k][2]
+        lists[target].append(k)
+    return [[jobs[k] for k in sorted(part)] for part in lists if part]
+
+
+def _draw_batch(parallel: int, jobs: list) -> None:
+    """Draw the jobs, the first share here and the others in forked children; raise if a child
+    failed (it has printed its error)."""
+    parts = share_out(jobs, parallel)
+    children = []
+    for part in parts[1:]:
+        pid = os.fork()
+        if pid == 0:  # the child draws its share and leaves without the parent's clean-up
+            status = 0
+            try:
+                for function, args, _ in part:
+                    _draw(function, args)
+            except BaseException:
+                import traceback
+                traceback.print_exc()
+                status = 1
+            finally:
+                sys.stderr.flush()
+                os._exit(status)
+        children.append(pid)
+    try:
+        for function, args, _ in parts[0]:
+            _draw(function, args)
+    finally:
+        failed = [pid for pid in children if os.waitpid(pid, 0)[1] != 0]
+    if failed:
+        raise PlotFailure(f"{len(failed)} forked drawing process(es) failed")
+
+
+def _serve(stream) -> None:
+    """The worker's loop: draw each pickled (parallel, jobs) batch from `stream` until it ends."""
+    from . import plots  # noqa: F401  (the figure code, and numpy)
+
+    import matplotlib.figure  # noqa: F401  (now, while the parent solves, not at the first job)
+
+    while True:
+        try:
+            parallel, jobs = pickle.load(stream)
+        except EOFError:
+            return
+        _draw_batch(parallel, jobs)
+
+
+if __name__ == "__main__":
+    _serve(sys.stdin.buffer)
+    # every figure is written (atomically) and nothing else is pending: skip the interpreter's
+    # tear-down of matplotlib's modules, ~0.1 s the run would wait for
+    sys.stderr.flush()
+    os._exit(0)

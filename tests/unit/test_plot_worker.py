@@ -1,0 +1,84 @@
+"""Figures drawn in a worker process (results/plot_worker.py): the same files as drawn in line,
+also when forked drawers share a batch; no MPI in the worker; a failing figure reported; an
+aborted run leaving no worker behind."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from cornea_fenicsx.results.plot_worker import (WORKER_ENV, WORKERS_ENV, PlotFailure, Plotter,
+                                                drawing_processes, share_out)
+
+STEPS = [{"iop_mmHg": p, "apex_displacement_mm": 0.01 * p ** 0.8} for p in (5.0, 10.0, 15.0)]
+NAMES = ("background.png", "a.png", "b.png", "c.png")
+
+
+def _draw(plotter, outdir, parallel):
+    plotter.submit("plot_iop_apex", outdir / "background.png", STEPS, "drawn during the solve")
+    plotter.submit_batch([("plot_iop_apex", (outdir / name, STEPS[:k + 1], name), 1.0)
+                          for k, name in enumerate(NAMES[1:])], parallel=parallel)
+    plotter.close()
+
+
+@pytest.mark.serial
+def test_the_worker_writes_the_figures_drawn_in_line_byte_for_byte(tmp_path):
+    _draw(Plotter(worker=False), tmp_path / "inline", 1)
+    for parallel in (1, 2, 3):
+        _draw(Plotter(), tmp_path / f"p{parallel}", parallel)
+    for name in NAMES:
+        inline = (tmp_path / "inline" / name).read_bytes()
+        assert inline[:8] == b"\x89PNG\r\n\x1a\n"
+        for parallel in (1, 2, 3):
+            assert (tmp_path / f"p{parallel}" / name).read_bytes() == inline, (name, parallel)
+
+
+@pytest.mark.serial
+@pytest.mark.parametrize("parallel", [1, 2])
+def test_a_figure_that_fails_is_reported_with_its_error(tmp_path, parallel):
+    plotter = Plotter()
+    plotter.submit_batch([("plot_iop_apex", (tmp_path / "good.png", STEPS, "t"), 1.0),
+                          ("plot_iop_apex", (tmp_path / "bad.png", [{"iop_mmHg": 1.0}], "t"), 1.0)],
+                         parallel=parallel)
+    with pytest.raises(PlotFailure, match="KeyError: 'apex_displacement_mm'"):
+        plotter.close()
+    assert (tmp_path / "good.png").exists() and not (tmp_path / "bad.png").exists()
+
+
+@pytest.mark.serial
+def test_abort_stops_the_worker(tmp_path):
+    plotter = Plotter()
+    process = plotter._worker.process
+    plotter.submit("plot_iop_apex", tmp_path / "x.png", STEPS, "t")
+    plotter.abort()
+    assert process.poll() is not None
+
+
+def test_a_worker_is_no_mpi_process():
+    """The worker's interpreter loads the figure code without the package's MPI bootstrap, so
+    it never initialises MPI (and is safe to fork, and beside mpirun's ranks)."""
+    code = ("import sys, cornea_fenicsx.results.plots, matplotlib.figure; "
+            "print(sorted(m for m in ('mpi4py', 'petsc4py', 'dolfinx', 'dolfinx_solver') if m in sys.modules))")
+    env = {**os.environ, WORKER_ENV: "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_jobs_are_shared_out_by_cost_longest_first():
+    jobs = [("map", (k,), 2.0) for k in range(3)] + [("line", (k,), 1.0) for k in range(2)]
+    parts = share_out(jobs, 2)
+    assert sorted(sum(j[2] for j in part) for part in parts) == [4.0, 4.0]
+    assert sorted(j for part in parts for j in part) == sorted(jobs)
+    assert all(part == sorted(part, key=jobs.index) for part in parts)  # each in submission order
+    assert share_out(jobs[:1], 3) == [jobs[:1]]  # no empty shares
+
+
+def test_drawing_processes_leave_the_other_ranks_their_cores(monkeypatch):
+    monkeypatch.delenv(WORKERS_ENV, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert drawing_processes(1) == 2 and drawing_processes(2) == 1 and drawing_processes(4) == 1
+    monkeypatch.setattr(os, "cpu_count", lambda: 16)
+    assert drawing_processes(1) == 4
+    monkeypatch.setenv(WORKERS_ENV, "0")
+    assert drawing_processes(1) == 0
