@@ -19,6 +19,10 @@ top of the cProfile, cumulative). Outputs (fields, plots, clinical) are on as in
 unless --no-output.
 
     .venv/bin/python benchmarks/overhead.py [--n-meridian 52 78] [--n-layers 3] [--no-output]
+
+The split of a whole run as the shell sees it (start-up, model, solve, outputs, from outside
+the process and summary.json "timings_s") is `benchmarks/startup.py`; `overhead.py --split
+[startup.py's options]` runs it.
 """
 
 from __future__ import annotations
@@ -102,6 +106,12 @@ def plot(rows, path):
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--split":
+        sys.path.insert(0, str(Path(__file__).parent))
+        import startup
+
+        return startup.main(argv[1:])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n-meridian", type=int, nargs="+", default=[52])
     ap.add_argument("--n-layers", type=int, default=3)

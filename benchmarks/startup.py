@@ -18,7 +18,12 @@ interleaved, and takes the median of each:
 plus `cornea check SCENE` (imports and validation only). Writes benchmarks/out/startup.csv
 and docs/figures/startup.png (stacked bars).
 
+--compare REV also times the same cases at git revision REV (a worktree under benchmarks/out,
+run with this venv and PYTHONPATH=its src; its own demos), interleaved with the current tree:
+wall time only (older runs write no "timings_s"). Writes benchmarks/out/startup_compare.csv.
+
     .venv/bin/python benchmarks/startup.py [--repeats 5] [--cases healthy keratoconus full]
+                                           [--compare REV]
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -45,12 +51,52 @@ CASES = {
 PARTS = ("start_up_s", "model_s", "solve_s", "outputs_s")
 
 
-def timed_run(scene: Path, extra: list[str], outdir: Path) -> dict:
+def timed_run(scene: Path, extra: list[str], outdir: Path, tree: Path | None = None) -> dict:
+    """One run, timed from outside; of the current tree, or of the worktree `tree` (wall only)."""
+    cmd, env = [str(CORNEA)], None
+    if tree is not None:
+        cmd = [sys.executable, "-c", "import sys; from cornea_fenicsx.cli import main; sys.exit(main())"]
+        env = {**os.environ, "PYTHONPATH": str(tree / "src")}
+        scene = tree / scene.relative_to(ROOT)
     t0 = time.perf_counter()
-    subprocess.run([str(CORNEA), "run", str(scene), "-o", str(outdir), "--quiet", *extra], check=True)
+    subprocess.run([*cmd, "run", str(scene), "-o", str(outdir), "--quiet", *extra], check=True, env=env,
+                   cwd=tree or ROOT)
     wall = time.perf_counter() - t0
+    if tree is not None:
+        return {"wall_s": wall}
     timings = json.loads((outdir / "summary.json").read_text())["timings_s"]
     return {"wall_s": wall, "start_up_s": wall - timings["total_s"], **{k: timings[k] for k in PARTS[1:]}}
+
+
+def worktree(rev: str) -> Path:
+    sha = subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, check=True,
+                         capture_output=True, text=True).stdout.strip()
+    path = OUT / f"rev-{sha}"
+    if not path.exists():
+        subprocess.run(["git", "worktree", "add", "--detach", str(path), sha], cwd=ROOT, check=True,
+                       capture_output=True)
+    return path
+
+
+def compare(rev: str, cases: list[str], repeats: int) -> list[dict]:
+    """Median wall times of the cases at `rev` and now, outputs on and off, interleaved."""
+    tree, rows = worktree(rev), []
+    for case in cases:
+        scene, extra = CASES[case]
+        for t in (tree, None):
+            timed_run(scene, extra, OUT / "startup-warm", t)
+        walls = {(t, o): [] for t in ("before", "now") for o in ("on", "off")}
+        for _ in range(repeats):
+            for label, t in (("before", tree), ("now", None)):
+                walls[(label, "on")].append(timed_run(scene, extra, OUT / "startup-cmp", t)["wall_s"])
+                walls[(label, "off")].append(timed_run(scene, extra + OFF, OUT / "startup-cmp", t)["wall_s"])
+        med = {k: statistics.median(v) for k, v in walls.items()}
+        rows.append({"case": case, "rev": rev, **{f"{a}_{b}_s": med[(a, b)] for a, b in med},
+                     "speed_up_on": med[("before", "on")] / med[("now", "on")]})
+        r = rows[-1]
+        print(f"{case:12s} before {r['before_on_s']:.2f} s (outputs off {r['before_off_s']:.2f}), "
+              f"now {r['now_on_s']:.2f} s (off {r['now_off_s']:.2f}): {r['speed_up_on']:.2f}x")
+    return rows
 
 
 def check_wall(scene: Path) -> float:
@@ -102,8 +148,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--cases", nargs="+", choices=sorted(CASES), default=list(CASES))
+    ap.add_argument("--compare", metavar="REV", help="also time the cases at this git revision")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
+    if args.compare:
+        rows = compare(args.compare, args.cases, args.repeats)
+        with open(OUT / "startup_compare.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+        print(f"wrote {OUT / 'startup_compare.csv'}")
     rows = []
     for case in args.cases:
         rows += measure(case, args.repeats)

@@ -205,15 +205,14 @@ class FittedSurface:
         cx, cy, p = 1 / self.radius_x_mm, 1 / self.radius_y_mm, self.asphericity
         s, (sx, sy), (sxx, sxy, syy) = _biconic_sag_derivatives(cx, cy, p, x, y)
         rho = self.normalisation_radius_mm
-        u, v = x / rho, y / rho
-        val = np.polynomial.polynomial.polyval2d
+        val = _MonomialSums(x / rho, y / rho, self.zernike_order + 1)
         polys = self._poly
         if derivatives == 0:
-            return self.apex_z_mm - s + val(u, v, polys[0])
+            return self.apex_z_mm - s + val(polys[0])
         if derivatives == 1:
-            return -sx + val(u, v, polys[1]) / rho, -sy + val(u, v, polys[2]) / rho
-        return (-sxx + val(u, v, polys[3]) / rho**2, -sxy + val(u, v, polys[4]) / rho**2,
-                -syy + val(u, v, polys[5]) / rho**2)
+            return -sx + val(polys[1]) / rho, -sy + val(polys[2]) / rho
+        return (-sxx + val(polys[3]) / rho**2, -sxy + val(polys[4]) / rho**2,
+                -syy + val(polys[5]) / rho**2)
 
     def z(self, x, y):
         """Height along the optic axis (mm, anterior positive)."""
@@ -234,6 +233,21 @@ class FittedSurface:
     def sag_gradient(self, x, y):
         gx, gy = self.gradient(x, y)
         return -gx, -gy
+
+
+class _MonomialSums:
+    """Σ c[i, j] u^i v^j at every point (u, v), for several c: numpy's polyval2d, but with the
+    powers computed once and the sum as one matrix product (polyval2d's Horner scheme in two
+    variables builds a temporary array per degree: 5x slower on a power map's 161² points)."""
+
+    def __init__(self, u, v, n: int):
+        self.shape = np.shape(u)
+        self.U = np.vander(np.ravel(u), n, increasing=True)  # (points, n): u^0 ... u^(n-1)
+        self.V = np.vander(np.ravel(v), n, increasing=True)
+
+    def __call__(self, c):
+        a, b = c.shape
+        return np.einsum("pb,pb->p", self.U[:, :a] @ c, self.V[:, :b]).reshape(self.shape)
 
 
 def fit_surface(x, y, z, zernike_order: int = 8, field: str = "z") -> FittedSurface:

@@ -281,11 +281,12 @@ class Job:
         self.plotter.submit_batch(jobs, parallel=self.drawing)
 
     def _map_jobs(self, label: str, state) -> list:
-        """The plot jobs of a clinical state's maps (none for a fit's error); a map costs about
-        twice a line plot."""
+        """The plot jobs of a clinical state's maps (none for a fit's error), with their costs
+        relative to a line plot's (measured: a power map ~0.11 s, pachymetry ~0.085 s)."""
         if not isinstance(state, tuple):
             return []
-        return [("plot_clinical_map", (self.outdir, label, state, kind), 2.0) for kind in CLINICAL_MAPS]
+        cost = {"axial": 2.2, "tangential": 2.2, "pachymetry": 1.7}
+        return [("plot_clinical_map", (self.outdir, label, state, kind), cost[kind]) for kind in CLINICAL_MAPS]
 
     def _clinical_state(self, displacement):
         """The anterior surface analysed and the pachymetry of the shown grid at `displacement`
