@@ -97,6 +97,9 @@ class CorneaForms:
         N = ufl.FacetNormal(msh)
         pressure_form = pressure * ufl.det(F) * ufl.inner(ufl.inv(F).T * N, v) * ds(FACET_TAGS["posterior"])
         residual += pressure_form
+        # -dR/dp (the residual is linear in p), compiled at first use: only arc length needs it
+        self._unit_load_ufl = -ufl.det(F) * ufl.inner(ufl.inv(F).T * N, v) * ds(FACET_TAGS["posterior"])
+        self._unit_load = None
         if limbus == "roller":  # penalty kappa (u.nu)(v.nu) on the limbus face
             kappa = ROLLER_PENALTY * materials.matrix.bulk_MPa / ufl.CellDiameter(msh)
             ds_limbus = ufl.Measure("ds", domain=msh, subdomain_data=cornea_mesh.facet_tags,
@@ -107,6 +110,15 @@ class CorneaForms:
         self.jacobian = compile_form(ufl.derivative(residual, u, du))
         self.pressure_load = compile_form(pressure_form)
         self.energy = compile_form(energy)
+
+    @property
+    def load_per_unit_pressure(self):
+        """The compiled form of f = -dR/dp = -J F^-T N . v ds(posterior): the IOP's nominal
+        force per MPa at the current u (a follower load), the arc-length solver's load vector.
+        Compiled at the first use (collective), so the models that never need it pay nothing."""
+        if self._unit_load is None:
+            self._unit_load = dolfinx.fem.form(self._unit_load_ufl, jit_options=JIT_OPTIONS)
+        return self._unit_load
 
     def _fibre_energy(self, F, materials: Materials, scale, dx):
         """The VB fibres' energy form, on DG0 fields of the cells' mean directions and dispersion."""

@@ -92,6 +92,21 @@ class CorneaModel(ModelObservables):
         every kind, limbus and symmetry: ~1e-16 clamped and pinned, ~5e-6 roller at 15 mmHg."""
         return self.limbus in SYMMETRIC_TANGENT_LIMBUS
 
+    def set_load_parameter(self, p: float) -> None:
+        """Make p (the IOP, MPa) the current load."""
+        self.pressure.value = p
+
+    def load_vector(self, x: PETSc.Vec, f: PETSc.Vec) -> None:
+        """f = -dR/dp at x: the IOP's force per unit pressure (N/MPa; a follower load, so it
+        depends on x), zero in the Dirichlet rows. R is linear in p, so this is exact at any p
+        (also at p = 0, where dividing the assembled load by p would fail)."""
+        self.set_state(x)
+        with f.localForm() as fl:
+            fl.set(0.0)
+        fp.assemble_vector(f, self.forms.load_per_unit_pressure)
+        f.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fp.set_bc(f, self.bcs, alpha=0.0)
+
     def set_iop_mmHg(self, iop_mmHg: float) -> None:
         self.pressure.value = iop_mmHg * MMHG_TO_MPA
 

@@ -14,11 +14,15 @@ class Model(Protocol):
     comm                 its MPI communicator (mpi4py)
     state                the current displacement as a PETSc Vec (read only; see set_state)
     load_parameter       the current load p (the IOP in MPa): the load path's coordinate
+    set_load_parameter(p)  make p the current load (residual, jacobian, load_vector use it)
     tangent_is_symmetric  whether jacobian() gives a symmetric J at every state and load (to
                          round-off): the direct solver then factors it as LDLᵀ, else LU
     set_state(x)         make x the current displacement
     residual(x, b)       b = R(x) = internal − external forces, Dirichlet rows x − g
     jacobian(x, J)       J = dR/du at x, unit rows and columns for Dirichlet dofs
+    load_vector(x, f)    f = −∂R/∂p at x: the external force per unit load parameter (a
+                         follower load's depends on x), zero in Dirichlet rows. The
+                         arc-length solver needs it (its bordering solves K δu_F = f)
     create_vector()      a new Vec on the state's layout; the caller destroys it
     create_matrix()      a new Mat with the Jacobian's sparsity; the caller destroys it
     external_force_norm()  ||F_ext||_2 at the current state (the convergence scale of DR)
@@ -31,9 +35,11 @@ class Model(Protocol):
     load_parameter: float
     tangent_is_symmetric: bool
 
+    def set_load_parameter(self, p: float) -> None: ...
     def set_state(self, x) -> None: ...
     def residual(self, x, b) -> None: ...
     def jacobian(self, x, J) -> None: ...
+    def load_vector(self, x, f) -> None: ...
     def create_vector(self): ...
     def create_matrix(self): ...
     def external_force_norm(self) -> float: ...

@@ -41,6 +41,7 @@ class LevelRecord:
     wall_s: float
     extra: list
     next_increment: float = 0.0  # the sub-step size the next level starts from (mmHg)
+    path: dict | None = None  # a path-following point's own data (workflows/path.py)
 
 
 class LoadSteppingFailure(Exception):
