@@ -87,7 +87,11 @@ def cmd_run(args) -> int:
     from mpi4py import MPI
 
     summary, outdir = commands.run(args.scene, args.set, args.output, args.restart, args.quiet, MPI.COMM_WORLD)
-    if MPI.COMM_WORLD.rank == 0 and not args.quiet:
+    if MPI.COMM_WORLD.rank == 0 and summary["status"] == "limit-load":
+        limit, target = summary["path"]["limit_load"], summary["path"]["target_iop_mmHg"]
+        print(f"limit load {limit['iop_mmHg']:.4f} mmHg at apex displacement {limit['apex_displacement_mm']:.4f} mm "
+              f"(arc step {limit['step']}): the target {target:g} mmHg lies beyond it; results in {outdir}")
+    elif MPI.COMM_WORLD.rank == 0 and not args.quiet:
         last = summary["steps"][-1]
         print(f"{last['iop_mmHg']:g} mmHg: apex displacement {last['apex_displacement_mm']:.6f} mm; "
               f"results in {outdir}")

@@ -19,8 +19,11 @@ def _leaf_fields(cls, prefix=""):
         tp = hints[f.name]
         if dataclasses.is_dataclass(tp):
             yield from _leaf_fields(tp, f"{prefix}{f.name}.")
-        else:
-            yield prefix + f.name, tp
+            continue
+        args = typing.get_args(tp)
+        if typing.get_origin(tp) is typing.Union and type(None) in args:  # Optional[X]: given, an X
+            tp = next(a for a in args if a is not type(None))
+        yield prefix + f.name, tp
 
 
 FIELDS = sorted(_leaf_fields(Scene))

@@ -47,11 +47,28 @@ def finish_map(fig, ax, path: Path, title: str) -> None:
     save_figure(fig, path, tight=False)
 
 
-def plot_iop_apex(path: Path, steps: list[dict], title: str) -> None:
-    iop = [0.0] + [s["iop_mmHg"] for s in steps]
-    apex = [0.0] + [s["apex_displacement_mm"] for s in steps]
+def plot_iop_apex(path: Path, steps: list[dict], title: str, limit_points=()) -> None:
+    """IOP against apex displacement. A path-following run's unstable stretches (steps with
+    `stable` false) are dashed and its limit points (dicts with iop_mmHg and
+    apex_displacement_mm, as summary.json lists them) marked."""
+    iop = np.array([0.0] + [s["iop_mmHg"] for s in steps])
+    apex = np.array([0.0] + [s["apex_displacement_mm"] for s in steps])
+    unstable = np.array([False] + [s.get("stable") is False for s in steps])
     fig, ax = figure((5, 4), _PLOT_AXES)
-    ax.plot(apex, iop, "o-")
+    if unstable.any():
+        for k in range(1, len(iop)):  # a segment is dashed where it ends on an unstable point
+            ax.plot(apex[k - 1:k + 1], iop[k - 1:k + 1], "--" if unstable[k] else "-", color="tab:blue")
+        ax.plot(apex[~unstable], iop[~unstable], "o", color="tab:blue", ms=4, label="stable")
+        ax.plot(apex[unstable], iop[unstable], "o", mfc="none", color="tab:blue", ms=4, label="unstable")
+    else:
+        ax.plot(apex, iop, "o-")
+    for point in limit_points:
+        ax.plot(point["apex_displacement_mm"], point["iop_mmHg"], "rx", ms=9, mew=2,
+                label="limit point" if point is limit_points[0] else None)
+        ax.annotate(f"{point['iop_mmHg']:.2f} mmHg", (point["apex_displacement_mm"], point["iop_mmHg"]),
+                    textcoords="offset points", xytext=(6, 6), fontsize=8, color="tab:red")
+    if unstable.any() or len(limit_points):
+        ax.legend(loc="lower right", fontsize=8)
     ax.set_xlabel("apex displacement (mm)")
     ax.set_ylabel("IOP (mmHg)")
     ax.set_title(title, fontsize=10)

@@ -24,8 +24,11 @@ def build_model(scene: Scene, comm, cmesh=None):
 
 
 def make_solver(scene: Scene, model, monitor=None):
-    """The scene's load-step solver (Newton or dynamic relaxation) on `model`; the caller
-    closes it."""
+    """The scene's solver (Newton or dynamic relaxation, stepped through the levels; or the
+    arc-length path-follower) on `model`; the caller closes it."""
+    if scene.solver.method == "arc-length":
+        from .path import arc_length_solver
+        return arc_length_solver(scene, model)
     if scene.solver.method == "newton":
         from ..solvers.newton import NewtonSolver
         return NewtonSolver(model, scene.solver.newton, predictor=scene.solver.predictor)

@@ -23,6 +23,7 @@ from ..results.mirror import mirror_vectors, whole_grid
 from ..results.restart import RestartState, load_restart, write_restart
 from .console import InterruptFlag, Interrupted, Progress
 from .factories import build_model, make_solver, versions
+from .path import PathFailure, PathRun
 from .reference import scene_geometry
 from .scene import Scene
 from .scene_io import scene_to_toml
@@ -49,8 +50,10 @@ def read_restart(directory: Path, scene: Scene) -> RestartState:
         raise InputError("--restart", f"{path} was written by a different scene (compare {Path(directory) / 'scene.toml'})")
     if scene.model.element == "q2":
         raise InputError("--restart", "needs element 'q1' or 'q1-sri' (the restart file holds vertex values)")
-    if len(state.steps) >= len(scene.loading.levels()):
+    if scene.solver.method != "arc-length" and len(state.steps) >= len(scene.loading.levels()):
         raise InputError("--restart", f"{path}: every level was already solved")
+    if scene.solver.method == "arc-length" and not state.extra:
+        raise InputError("--restart", f"{path} holds no arc-length path to go on with")
     return state
 
 
@@ -67,6 +70,7 @@ class Job:
         self._whole = None  # the whole cornea's grid, when a reduced model is mirrored
         self._mesh_info = None
         self._final = None  # (grid, displacement, clinical state) shown for the last level
+        self.path = None  # the PathRun of an arc-length run
         # where the run's wall time goes (summary.json "timings_s"; benchmarks/overhead.py)
         self.timings = {"model_s": 0.0, "solve_s": 0.0, "outputs_s": 0.0}
 
@@ -123,9 +127,10 @@ class Job:
         return levels, start_iop, increment
 
     def _solve(self, model, solver):
-        """Ramp through the levels; (the load-stepping failure or None, the interrupt or None)."""
+        """Ramp through the levels or follow the path; (the failure or None, the interrupt or
+        None)."""
         from ..results.fields import FieldWriter
-        from ..solvers.stepping import LoadSteppingFailure, ramp
+        from ..solvers.stepping import LoadSteppingFailure
 
         scene = self.scene
         levels, start_iop, increment = self._start(model)
@@ -136,8 +141,9 @@ class Job:
                 if self.plotter is not None:
                     self.plotter.submit_batch(self._map_jobs("reference", self._reference_state))
             self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
-        progress = Progress(len(levels), self.rank0 and not self.quiet)
-        unit = "Newton it." if scene.solver.method == "newton" else "DR it."
+        method = scene.solver.method
+        progress = Progress(None if method == "arc-length" else len(levels), self.rank0 and not self.quiet)
+        unit = {"newton": "Newton it.", "dynamic-relaxation": "DR it.", "arc-length": "corrector it."}[method]
         flag = InterruptFlag(self.comm)
         failure = interrupted = None
 
@@ -148,10 +154,8 @@ class Job:
 
         outputs_before, t0 = self.timings["outputs_s"], time.perf_counter()
         try:
-            ramp(levels, model.set_iop_mmHg, solver, start_iop=start_iop, start_increment=increment,
-                 max_cutbacks=scene.solver.max_cutbacks, max_substeps=scene.solver.max_substeps,
-                 on_level=on_level)
-        except LoadSteppingFailure as err:
+            self._follow(model, solver, levels, start_iop, increment, on_level)
+        except (LoadSteppingFailure, PathFailure) as err:
             failure = err
         except Interrupted as err:
             interrupted = err
@@ -164,6 +168,19 @@ class Job:
             self.fields.close()
         return failure, interrupted
 
+    def _follow(self, model, solver, levels, start_iop, increment, on_level) -> None:
+        """Through the levels by load stepping, or along the path by arc length."""
+        from ..solvers.stepping import ramp
+
+        scene = self.scene
+        if scene.solver.method == "arc-length":
+            self.path = PathRun(scene, model, solver, self.restart)
+            self.path.run(on_level)
+            return
+        ramp(levels, model.set_iop_mmHg, solver, start_iop=start_iop, start_increment=increment,
+             max_cutbacks=scene.solver.max_cutbacks, max_substeps=scene.solver.max_substeps,
+             on_level=on_level)
+
     def _record(self, rec) -> None:
         model = self.model
         step = {"iop_mmHg": rec.iop_mmHg, "apex_displacement_mm": model.apex_displacement_mm(),
@@ -173,6 +190,8 @@ class Job:
                 "residual_norms": rec.residual_norms, "wall_s": rec.wall_s}
         if rec.extra and any(rec.extra):
             step["solver"] = rec.extra
+        if rec.path is not None:
+            step.update(rec.path)
         self.steps.append(step)
         with self._timed("outputs_s"):
             self._write_level(rec)
@@ -180,13 +199,14 @@ class Job:
     def _write_level(self, rec) -> None:
         disp = self.model.gather_displacement()
         self.fields.write(rec.iop_mmHg, disp)
+        path_state = self.path.restart_state() if self.path is not None else {}  # (collective)
         if self.rank0:
             self.displacements.append(disp)
-            if len(self.steps) == len(self.scene.loading.levels()):
+            if self.path is None and len(self.steps) == len(self.scene.loading.levels()):
                 self._submit_final_figures()
             self._write_tables(status="running")
             write_restart(self.outdir / "restart.npz", scene_to_toml(self.scene), self.steps,
-                          self.displacements, rec.iop_mmHg, rec.next_increment)
+                          self.displacements, rec.iop_mmHg, rec.next_increment, **path_state)
 
     def _mesh_report(self) -> dict:
         from ..fem.mesh import mesh_report
@@ -233,6 +253,9 @@ class Job:
                    "steps": self.steps, "wall_s": time.perf_counter() - self.t0}
         if scene.topography.active:
             summary["geometry_fit"] = scene.topography.report()
+        if self.path is not None:
+            summary["path"] = {"end": self.path.end, "target_iop_mmHg": self.path.target_mmHg,
+                               "limit_load": self.path.limit_load, "limit_points": self.path.limit_points}
         out.write_json(self.outdir / "summary.json", summary)
         out.write_curve_csv(self.outdir / "curve.csv", self.steps)
         iop = np.array([s["iop_mmHg"] for s in self.steps])
@@ -255,6 +278,8 @@ class Job:
     def _write_results(self, failure, interrupted) -> dict:
         """The tables, the clinical report and the figures of the converged levels."""
         status = "interrupted" if interrupted else ("completed" if failure is None else "failed")
+        if status == "completed" and self.path is not None and self.path.limit_load is not None:
+            status = "limit-load"  # the target lies beyond the limit load: the run's answer
         summary = self._write_tables(status, None if failure is None else str(failure), final=True)
         if self.steps:
             if self._final is None:  # the run stopped before its last level
@@ -276,7 +301,8 @@ class Job:
             return
         title = f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, N_L={grid.params.n_layers}"
         jobs = self._map_jobs("final", final_state) + [
-            ("plot_iop_apex", (self.outdir / "iop_apex.png", list(self.steps), title), 1.0),
+            ("plot_iop_apex", (self.outdir / "iop_apex.png", list(self.steps), title,
+                               self.path.limit_points if self.path is not None else []), 1.0),
             ("plot_si_profile", (self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"]), 1.0)]
         self.plotter.submit_batch(jobs, parallel=self.drawing)
 

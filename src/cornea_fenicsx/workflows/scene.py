@@ -2,7 +2,7 @@
 out-of-range values are rejected with one line naming the key (e.g. `mesh.n_layers: ...`).
 
 Sections: geometry, mesh, model, materials.{collagen,crosslink,matrix}, loading, solver
-(with solver.newton and solver.dynamic_relaxation), output, damage, topography (workflows/reference.py). Reading a TOML file into a Scene: scene_io.py. Every key is optional; defaults are
+(with solver.newton, solver.dynamic_relaxation and solver.arc_length), output, damage, topography (workflows/reference.py). Reading a TOML file into a Scene: scene_io.py. Every key is optional; defaults are
 the paper's (Table 1, Table 2) and documented in docs/scenes.md.
 """
 
@@ -20,13 +20,14 @@ from ..fem.parameters import LIMBUS_KINDS, SYMMETRIC_TANGENT_LIMBUS, ModelParame
 from ..geometry.biconic import CorneaGeometry
 from ..geometry.elevation_map import TopographyParameters
 from ..geometry.grid import MeshParameters
+from ..solvers.arc_length.options import ArcLengthOptions
 from ..solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from ..solvers.newton_options import NewtonOptions
 from ..validation import in_range, require, require_bool, require_choice, require_integer, require_number
 from .reference import check_scene, surface_symmetry
 from .schema import build
 
-SOLVER_METHODS = ("newton", "dynamic-relaxation")
+SOLVER_METHODS = ("newton", "dynamic-relaxation", "arc-length")
 
 
 @dataclass(frozen=True)
@@ -60,11 +61,15 @@ class LoadingParameters:
 
 @dataclass(frozen=True)
 class SolverParameters:
-    """method: 'newton' (PETSc SNES) or 'dynamic-relaxation'. max_cutbacks: how many times in a
-    row a failing load increment is halved before the run stops (exit status 3); max_substeps:
-    solves allowed for one IOP level before the run stops (a creeping, not converging, model);
-    predictor: start every load step (both methods) from the linear extrapolation of the last
-    two converged states instead of the last one (solvers/stepping.py, LinearPredictor)."""
+    """method: 'newton' (PETSc SNES), 'dynamic-relaxation', or 'arc-length' (path-following
+    from 0 to the last IOP level by arc length, through limit points: workflows/path.py; the
+    levels in between are not solved, every converged point of the path is recorded).
+    max_cutbacks: how many times in a row a failing load increment is halved before the run
+    stops (exit status 3); max_substeps: solves allowed for one IOP level before the run stops
+    (a creeping, not converging, model); predictor: start every load step (Newton and DR) from
+    the linear extrapolation of the last two converged states instead of the last one
+    (solvers/stepping.py, LinearPredictor). arc_length.target_load is set by the run and may
+    not be given; arc_length.max_displacement is the apex displacement (mm) that ends the path."""
 
     method: str = "newton"
     max_cutbacks: int = 8
@@ -72,9 +77,12 @@ class SolverParameters:
     predictor: bool = True
     newton: NewtonOptions = field(default_factory=NewtonOptions)
     dynamic_relaxation: DynamicRelaxationOptions = field(default_factory=DynamicRelaxationOptions)
+    arc_length: ArcLengthOptions = field(default_factory=ArcLengthOptions)
 
     def __post_init__(self):
         require_choice(self.method, "method", SOLVER_METHODS)
+        if self.arc_length.target_load is not None:
+            raise InputError("arc_length.target_load", "is set by the run (the last IOP level); remove it")
         require_integer(self.max_cutbacks, "max_cutbacks", f"must be an integer in 0..30 (got {self.max_cutbacks})",
                         0, 30)
         require_integer(self.max_substeps, "max_substeps",

@@ -95,6 +95,8 @@ def scene_to_toml(scene: Scene) -> str:
         return str(v)
 
     def emit(table, path):
+        # None (an Optional key left unset) has no TOML form: omitted, it reads back as None
+        table = {k: v for k, v in table.items() if v is not None}
         scalars = {k: v for k, v in table.items() if not isinstance(v, dict) or k == "petsc_options"}
         subs = {k: v for k, v in table.items() if k not in scalars}
         if path:

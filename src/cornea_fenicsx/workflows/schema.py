@@ -16,7 +16,14 @@ def _type_name(tp) -> str:
 
 
 def _check_value(value, tp, key):
-    """Type-check one TOML value against a dataclass field type (no silent coercion)."""
+    """Type-check one TOML value against a dataclass field type (no silent coercion). An
+    Optional[X] field (None by default: TOML has no null) takes an X when given, or None from
+    a dict."""
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is typing.Union and len(args) == 2 and type(None) in args:
+        if value is None:  # from a Scene's to_dict (a TOML file cannot say null)
+            return None
+        tp = args[0] if args[1] is type(None) else args[1]
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(key, f"must be a number (got {value!r})")
