@@ -48,3 +48,32 @@ def test_the_limit_load_of_the_cornea_without_collagen(small_model):
             ramp([10.0, 20.0, 30.0, 35.0], newton_model.set_iop_mmHg, newton)
     reached = failure.value.iop_reached * MMHG_TO_MPA
     assert reached <= limit.load_parameter * (1 + 1e-6) and reached >= 0.999 * limit.load_parameter
+
+
+@pytest.mark.serial  # a dense eigenvalue solve of the assembled tangent
+def test_the_tangent_is_singular_at_the_limit_point(small_model):
+    """At the refined limit load the tangent's lowest eigenvalue (its symmetric part's,
+    Dirichlet rows excluded) has fallen to ~0 from its value at the unloaded cornea."""
+    import numpy as np
+
+    model = _model(small_model)
+    dofs = np.setdiff1d(np.arange(model.state.getSize()), model.bc_dofs)
+
+    def lowest_eigenvalue():
+        J = model.create_matrix()
+        model.jacobian(model.state, J)
+        K = J.convert("dense").getDenseArray()[np.ix_(dofs, dofs)]
+        J.destroy()
+        return np.min(np.abs(np.linalg.eigvalsh(0.5 * (K + K.T))))
+
+    unloaded = lowest_eigenvalue()
+    opts = ArcLengthOptions(target_load=40 * MMHG_TO_MPA, initial_arc_length=0.1, max_steps=9,
+                            limit_tolerance=1e-9)
+    with ArcLengthSolver(model, opts, metric=lambda x: model.apex_displacement_mm()) as solver:
+        solver.trace()
+        (load, state), = solver.limit_states
+        model.set_load_parameter(load)
+        model.set_state(state)
+        at_limit = lowest_eigenvalue()
+    print(f"lowest eigenvalue: unloaded {unloaded:.4g}, at the limit {at_limit:.4g}")
+    assert at_limit < 1e-4 * unloaded  # measured: 8e-9 against 1.1e-3

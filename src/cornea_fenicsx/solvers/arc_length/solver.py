@@ -74,6 +74,9 @@ class ArcLengthSolver:
         self.load_increment, self.arc_length, self.displacement_scale, self.force_scale = 0.0, None, None, None
         self.step, self.finished, self.reason, self._metric = 0, False, "", None
         self.limit_points: list[LimitPoint] = []
+        # (load, state Vec) of each refined limit point, for diagnostics (e.g. the tangent's
+        # lowest eigenvalue there); destroyed by close()
+        self.limit_states: list = []
 
     # -- start and restart ---------------------------------------------------------------------
     def start(self, increment=None, load_increment: float = 0.0, arc_length: Optional[float] = None,
@@ -248,6 +251,7 @@ class ArcLengthSolver:
         ends = sorted([(0.0, base), (ds, trial)], key=lambda e: abs(rate(e[1])))
         best_s, best_load, best_rate = ends[0][0], ends[0][1].load, rate(ends[0][1])
         best_metric = self._measure(ends[0][1].u)
+        best_u = ends[0][1].u.copy()
         evaluations = 0
         for _ in range(o.max_refinements):
             if bracket.load_error(best_rate) <= o.limit_tolerance * abs(best_load) or bracket.width <= 1e-14 * ds:
@@ -260,6 +264,8 @@ class ArcLengthSolver:
             bracket.update(s, rate(p))
             if abs(rate(p)) < abs(best_rate):
                 best_s, best_load, best_rate, best_metric = s, p.load, rate(p), self._measure(p.u)
+                p.u.copy(best_u)
+        self.limit_states.append((float(best_load), best_u))
         error = bracket.load_error(best_rate)
         refined = error <= o.limit_tolerance * abs(best_load)
         return LimitPoint(float(best_load), float(best_metric), self.step + 1,
@@ -316,6 +322,9 @@ class ArcLengthSolver:
             p.destroy()
         for v in (self._R, self._f, self._dR, self._dF, self._w, self._du, self.increment):
             v.destroy()
+        for _, v in self.limit_states:
+            v.destroy()
+        self.limit_states = []
         self.system = None
 
     def __enter__(self):
