@@ -45,10 +45,12 @@ def symbolic_parameters(material, msh):
     return symbolic, constants
 
 
-def damage_ufl(damage: DamageParameters, X):
-    """d as a UFL expression of the reference coordinates X (evaluated at quadrature points)."""
+def damage_ufl(damage: DamageParameters, X, severity=1.0):
+    """d as a UFL expression of the reference coordinates X (evaluated at quadrature points),
+    times `severity` (a Constant in the model's forms: the damage grows in place, without
+    recompiling, in a damage progression)."""
     rho2 = (X[0] - damage.centre_x_mm) ** 2 + (X[1] - damage.centre_y_mm) ** 2
-    return damage.d_max * ufl.max_value(0.0, 1.0 - rho2 / damage.radius_mm**2)
+    return severity * damage.d_max * ufl.max_value(0.0, 1.0 - rho2 / damage.radius_mm**2)
 
 
 def damage_field(cornea_mesh, degree: int, damage: DamageParameters):
@@ -83,7 +85,9 @@ class CorneaForms:
         dx_vol = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": 0}) if params.element == "q1-sri" else dx
         ds = ufl.Measure("ds", domain=msh, subdomain_data=cornea_mesh.facet_tags,
                          metadata={"quadrature_degree": params.solid_quadrature})
-        scale = 1.0 - damage_ufl(damage, ufl.SpatialCoordinate(msh)) if damage.active else 1.0
+        # the damage's severity (1: the scene's field; CorneaModel.set_damage_severity)
+        self.damage_severity = dolfinx.fem.Constant(msh, 1.0)
+        scale = 1.0 - damage_ufl(damage, ufl.SpatialCoordinate(msh), self.damage_severity) if damage.active else 1.0
         fibres = self._fibre_energy(F, materials, scale, dx) if params.kind == "variance-based" else None
         energy = (ecm.isochoric_energy(self.matrix, F, scale) * dx
                   + ecm.volumetric_energy(self.matrix, ufl.det(F)) * dx_vol)

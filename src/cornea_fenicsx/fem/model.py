@@ -54,9 +54,9 @@ class CorneaModel(ModelObservables):
         self.trusses = None
         if params.kind == "coupled":
             mid = self.trusswork.midpoints(cornea_mesh.grid.nodes)
-            scale = 1.0 - damage.at(mid[:, 0], mid[:, 1])
+            self._truss_damage = damage.at(mid[:, 0], mid[:, 1])  # d at each truss's midpoint
             self.trusses = TrussAssembler(cornea_mesh, self.V, self.dofmap, self.trusswork,
-                                          materials, area_scale=scale)
+                                          materials, area_scale=1.0 - self._truss_damage)
 
     @property
     def comm(self):
@@ -109,6 +109,17 @@ class CorneaModel(ModelObservables):
 
     def set_iop_mmHg(self, iop_mmHg: float) -> None:
         self.pressure.value = iop_mmHg * MMHG_TO_MPA
+
+    def set_damage_severity(self, severity: float) -> None:
+        """d = severity × the scene's damage field, in place (no recompilation): 0 the healthy
+        cornea, 1 the scene's keratoconus; for a damage progression at a fixed IOP."""
+        self.forms.damage_severity.value = float(severity)
+        if self.trusses is not None:
+            self.trusses.set_area_scale(1.0 - float(severity) * self._truss_damage)
+
+    @property
+    def damage_severity(self) -> float:
+        return float(self.forms.damage_severity.value)
 
     def set_materials(self, materials: Materials) -> None:
         """Change the material parameters in place (no recompilation). The fibre dispersion

@@ -37,7 +37,8 @@ class TrussAssembler:
         self.X = cornea_mesh.grid.nodes[trusswork.nodes[sel]]  # (t, 2, 3) reference positions
         self.L = trusswork.length_mm[sel]
         scale = np.ones(len(trusswork.kind)) if area_scale is None else area_scale
-        self.A = trusswork.area_mm2[sel] * scale[sel]
+        self._A_reference = trusswork.area_mm2[sel]
+        self.A = self._A_reference * scale[sel]
         self.collagen = trusswork.kind[sel] == COLLAGEN
         self.laws = laws
         self.V = V
@@ -77,7 +78,7 @@ class TrussAssembler:
         """Precomputed arrays of the residual-only path (called at every DR iteration): the
         trusses reordered so each law's are contiguous (slices, not boolean masks), the flat
         dof indices of both ends, and the reference edge vectors X_b − X_a."""
-        order = np.argsort(~self.collagen, kind="stable")  # collagen first
+        self._order = order = np.argsort(~self.collagen, kind="stable")  # collagen first
         self._n_collagen = int(self.collagen.sum())
         flat = self._flat[order]
         self._flat_a = np.ascontiguousarray(flat[:, :3].ravel())
@@ -86,6 +87,12 @@ class TrussAssembler:
         self._dX = np.ascontiguousarray(self.X[order, 1] - self.X[order, 0])
         self._L_sorted = self.L[order]
         self._A_sorted = self.A[order]
+
+    def set_area_scale(self, area_scale: np.ndarray) -> None:
+        """New factors on the trusses' reference areas (one per truss of the whole trusswork),
+        e.g. the damage 1 − d grown in place."""
+        self.A = self._A_reference * np.asarray(area_scale, dtype=float)[self.index]
+        self._A_sorted = self.A[self._order]
 
     def add_residual(self, b_local: np.ndarray, u_local: np.ndarray) -> None:
         """b += internal truss forces (local ghosted array; the caller reverse-scatters).
