@@ -91,6 +91,10 @@ def cmd_run(args) -> int:
         limit, target = summary["path"]["limit_load"], summary["path"]["target_iop_mmHg"]
         print(f"limit load {limit['iop_mmHg']:.4f} mmHg at apex displacement {limit['apex_displacement_mm']:.4f} mm "
               f"(arc step {limit['step']}): the target {target:g} mmHg lies beyond it; results in {outdir}")
+    elif MPI.COMM_WORLD.rank == 0 and summary["status"] == "critical-damage":
+        p = summary["damage_progression"]
+        print(f"equilibrium lost as the damage grew at {p['iop_mmHg']:g} mmHg: stable up to d_max = "
+              f"{p['critical_d_max']:.4f}, not at {p['not_reached_d_max']:.4f}; results in {outdir}")
     elif MPI.COMM_WORLD.rank == 0 and not args.quiet:
         last = summary["steps"][-1]
         print(f"{last['iop_mmHg']:g} mmHg: apex displacement {last['apex_displacement_mm']:.6f} mm; "

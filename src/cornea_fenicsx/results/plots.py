@@ -66,7 +66,7 @@ def plot_iop_apex(path: Path, steps: list[dict], title: str, limit_points=()) ->
         ax.plot(point["apex_displacement_mm"], point["iop_mmHg"], "rx", ms=9, mew=2,
                 label="limit point" if point is limit_points[0] else None)
         ax.annotate(f"{point['iop_mmHg']:.2f} mmHg", (point["apex_displacement_mm"], point["iop_mmHg"]),
-                    textcoords="offset points", xytext=(6, 6), fontsize=8, color="tab:red")
+                    textcoords="offset points", xytext=(-8, 8), ha="right", fontsize=8, color="tab:red")
     if unstable.any() or len(limit_points):
         ax.legend(loc="lower right", fontsize=8)
     ax.set_xlabel("apex displacement (mm)")
@@ -166,3 +166,32 @@ def plot_clinical_map(outdir: Path, label: str, state, kind: str) -> None:
     pm = power_map(surf.surface, kind, diameter_mm=ZONE_MM)
     marker = (surf.kmax.x_mm, surf.kmax.y_mm) if kind == "tangential" else None
     plot_power_map(outdir / f"power_{kind}_{label}.png", pm, f"{kind} power, {label}", marker)
+
+
+def plot_progression(path: Path, steps: list[dict]) -> None:
+    """A damage progression (steps with `d_max`): apex displacement, the cone's tangential power
+    and the thinnest point against the severity d_max, at the IOP of the progression."""
+    damage = [s for s in steps if "d_max" in s]
+    d = [0.0] + [s["d_max"] for s in damage]
+    start = [s for s in steps if "d_max" not in s]
+    apex = [start[-1]["apex_displacement_mm"] if start else np.nan] + [s["apex_displacement_mm"] for s in damage]
+    clinical = [s.get("clinical", {}) for s in damage]
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 3.2))
+    axes = [fig.add_axes((0.07 + 0.33 * k, 0.16, 0.25, 0.72)) for k in range(3)]
+    axes[0].plot(d, apex, "o-")
+    axes[0].set_ylabel("apex displacement (mm)")
+    axes[1].plot(d[1:], [c.get("kmax_D", np.nan) for c in clinical], "o-", color="tab:red", label="Kmax (5 mm)")
+    axes[1].plot(d[1:], [c.get("cone_power_D", np.nan) for c in clinical], "s--", color="tab:orange", ms=4,
+                 label="at the largest rise (8 mm)")
+    axes[1].set_ylabel("tangential power (D)")
+    axes[1].legend(fontsize=7)
+    axes[2].plot(d[1:], [c.get("thinnest_um", np.nan) for c in clinical], "o-", color="tab:green")
+    axes[2].set_ylabel("thinnest point (µm)")
+    iop = damage[-1]["iop_mmHg"] if damage else float("nan")
+    for ax in axes:
+        ax.set_xlabel("damage severity d_max")
+        ax.grid(alpha=0.3)
+    axes[1].set_title(f"damage progression at {iop:g} mmHg", fontsize=10)
+    save_figure(fig, path, tight=False)

@@ -24,13 +24,14 @@ from ..results.restart import RestartState, load_restart, write_restart
 from .console import InterruptFlag, Interrupted, Progress
 from .factories import build_model, make_solver, versions
 from .path import PathFailure, PathRun
+from .progression import DamageProgression, clinical_snapshot
 from .reference import scene_geometry
 from .scene import Scene
 from .scene_io import scene_to_toml
 
 SUMMARY_SCHEMA = "cornea-fenicsx/summary/1"
 RESULT_FILES = ("summary.json", "curve.csv", "iop_apex.png", "si_profile.png", "solution.npz",
-                "scene.toml", "restart.npz") + tuple(
+                "scene.toml", "restart.npz", "progression.png") + tuple(
     f"{kind}_{label}.png" for kind in ("power_axial", "power_tangential", "pachymetry")
     for label in ("reference", "final"))
 
@@ -71,6 +72,7 @@ class Job:
         self._mesh_info = None
         self._final = None  # (grid, displacement, clinical state) shown for the last level
         self.path = None  # the PathRun of an arc-length run
+        self.progression = None  # the DamageProgression of a run with damage.progression_steps
         # where the run's wall time goes (summary.json "timings_s"; benchmarks/overhead.py)
         self.timings = {"model_s": 0.0, "solve_s": 0.0, "outputs_s": 0.0}
 
@@ -172,14 +174,20 @@ class Job:
         """Through the levels by load stepping, or along the path by arc length."""
         from ..solvers.stepping import ramp
 
-        scene = self.scene
-        if scene.solver.method == "arc-length":
+        scene, opts = self.scene, self.scene.solver
+        if opts.method == "arc-length":
             self.path = PathRun(scene, model, solver, self.restart)
             self.path.run(on_level)
             return
-        ramp(levels, model.set_iop_mmHg, solver, start_iop=start_iop, start_increment=increment,
-             max_cutbacks=scene.solver.max_cutbacks, max_substeps=scene.solver.max_substeps,
-             on_level=on_level)
+        progression = self.progression = DamageProgression(scene, model) if scene.damage.progression_steps else None
+        if progression is not None:
+            progression.start(self.steps)
+        if levels:
+            ramp(levels, model.set_iop_mmHg, solver, start_iop=start_iop, start_increment=increment,
+                 max_cutbacks=opts.max_cutbacks, max_substeps=opts.max_substeps, on_level=on_level)
+            increment = None
+        if progression is not None:
+            progression.run(solver, on_level, opts.max_cutbacks, opts.max_substeps, start_increment=increment)
 
     def _record(self, rec) -> None:
         model = self.model
@@ -202,7 +210,10 @@ class Job:
         path_state = self.path.restart_state() if self.path is not None else {}  # (collective)
         if self.rank0:
             self.displacements.append(disp)
-            if self.path is None and len(self.steps) == len(self.scene.loading.levels()):
+            if "d_max" in self.steps[-1] and self.scene.output.clinical:
+                grid, shown = self._shown(disp)
+                self.steps[-1]["clinical"] = clinical_snapshot(grid, shown, self._reference_state, True)
+            if self.path is None and len(self.steps) == self._n_levels:
                 self._submit_final_figures()
             self._write_tables(status="running")
             write_restart(self.outdir / "restart.npz", scene_to_toml(self.scene), self.steps,
@@ -222,6 +233,11 @@ class Job:
         report["dofs"] = int(imap.size_global * model.V.dofmap.index_map_bs)
         self._mesh_info = report
         return report
+
+    @property
+    def _n_levels(self) -> int:
+        """The steps a run records when it ends normally (a path's are not known in advance)."""
+        return len(self.scene.loading.levels()) + self.scene.damage.progression_steps
 
     @property
     def mirrored(self) -> bool:
@@ -253,6 +269,8 @@ class Job:
                    "steps": self.steps, "wall_s": time.perf_counter() - self.t0}
         if scene.topography.active:
             summary["geometry_fit"] = scene.topography.report()
+        if self.progression is not None:
+            summary["damage_progression"] = self.progression.report()
         if self.path is not None:
             summary["path"] = {"end": self.path.end, "target_iop_mmHg": self.path.target_mmHg,
                                "limit_load": self.path.limit_load, "limit_points": self.path.limit_points}
@@ -280,6 +298,8 @@ class Job:
         status = "interrupted" if interrupted else ("completed" if failure is None else "failed")
         if status == "completed" and self.path is not None and self.path.limit_load is not None:
             status = "limit-load"  # the target lies beyond the limit load: the run's answer
+        if status == "completed" and self.progression is not None and self.progression.critical is not None:
+            status = "critical-damage"  # equilibrium lost as the damage grew: the run's answer
         summary = self._write_tables(status, None if failure is None else str(failure), final=True)
         if self.steps:
             if self._final is None:  # the run stopped before its last level
@@ -304,6 +324,8 @@ class Job:
             ("plot_iop_apex", (self.outdir / "iop_apex.png", list(self.steps), title,
                                self.path.limit_points if self.path is not None else []), 1.0),
             ("plot_si_profile", (self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"]), 1.0)]
+        if self.progression is not None:
+            jobs.append(("plot_progression", (self.outdir / "progression.png", list(self.steps)), 1.5))
         self.plotter.submit_batch(jobs, parallel=self.drawing)
 
     def _map_jobs(self, label: str, state) -> list:
