@@ -103,3 +103,25 @@ def test_an_interrupted_path_goes_on_from_its_restart_file(tmp_path, ranks):
     assert b["path"]["limit_load"]["iop_mmHg"] == pytest.approx(a["path"]["limit_load"]["iop_mmHg"], rel=1e-9)
     u, v = (np.load(d / "solution.npz")["displacement"][-1] for d in (whole, part))
     np.testing.assert_allclose(v, u, rtol=0, atol=1e-9 * np.abs(u).max())
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[solver]\nmethod = "arc-length"\n[solver.arc_length]\ninitial_arc_length = 0.0\n', "solver.arc_length.initial_arc_length"),
+    ('[solver]\nmethod = "arc-length"\n[solver.arc_length]\ninitial_arc_length = -0.1\n', "solver.arc_length.initial_arc_length"),
+    ('[solver.arc_length]\nmin_arc_length = 0.5\n', "solver.arc_length.initial_arc_length"),
+    ('[solver.arc_length]\ntarget_load = 0.004\n', "solver.arc_length.target_load"),
+    ('[solver.arc_length]\nmax_displacement = 0.0\n', "solver.arc_length.max_displacement"),
+    ('[solver.arc_length]\nstability = "eigen"\n', "solver.arc_length.stability"),
+    ('[damage]\nprogression_steps = 5\n', "damage.progression_steps"),
+    ('[damage]\nd_max = 0.5\nprogression_steps = -1\n', "damage.progression_steps"),
+    ('[damage]\nd_max = 0.5\nprogression_steps = 5\n[solver]\nmethod = "arc-length"\n', "damage.progression_steps"),
+])
+def test_bad_path_following_input_is_one_line_naming_the_key(tmp_path, text, key):
+    scene = tmp_path / "bad.toml"
+    scene.write_text(text)
+    out = tmp_path / "out"
+    res = _cornea("run", str(scene), "-o", str(out))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0], res.stderr
+    assert not out.exists()

@@ -133,6 +133,9 @@ class Scene:
                 raise InputError("mesh.resolution", "'auto' is for the ecm-only and variance-based models: the "
                                  "coupled model's mesh sets its f-bar, part of its physics; allowed: 'manual'")
             self.resolution_choice  # raises InputError if no mesh meets the target
+        if self.damage.progression_steps and self.solver.method == "arc-length":
+            raise InputError("damage.progression_steps", "a damage progression is stepped by Newton or "
+                             "dynamic relaxation; use solver.method 'newton' or 'dynamic-relaxation'")
         if self.solver.newton.linear_solver == "ldlt" and self.loading.limbus not in SYMMETRIC_TANGENT_LIMBUS:
             raise InputError("solver.newton.linear_solver", f"'ldlt' needs a symmetric tangent (limbus "
                              f"{' or '.join(SYMMETRIC_TANGENT_LIMBUS)}); use 'direct' or 'lu'")
