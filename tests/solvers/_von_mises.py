@@ -48,6 +48,7 @@ class VonMisesTruss:
         self.lo, self.hi = self.u.getOwnershipRange()
         self.load_parameter = 0.0
         self.n_residuals = 0
+        self.load_row = TOP_Y  # the dof the dead load pulls on (downwards)
 
     @property
     def state(self):
@@ -77,7 +78,7 @@ class VonMisesTruss:
         self.n_residuals += 1
         xg = gather(x)
         R, _ = self._assemble(xg, want_tangent=False)
-        R[TOP_Y] += self.load_parameter  # R = internal − external, external −p ŷ at the top
+        R[self.load_row] += self.load_parameter  # R = internal − external, external −p ŷ there
         R[self.fixed] = xg[self.fixed]
         b.setArray(R[self.lo:self.hi])
 
@@ -95,7 +96,7 @@ class VonMisesTruss:
     def load_vector(self, x, f):
         """−∂R/∂p: −1 in the top's vertical row (a dead load: independent of x)."""
         g = np.zeros(N_DOFS)
-        g[TOP_Y] = -1.0
+        g[self.load_row] = -1.0
         f.setArray(g[self.lo:self.hi])
 
     def external_force_norm(self):

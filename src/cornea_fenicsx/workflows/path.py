@@ -21,10 +21,6 @@ from ..errors import SolverFailure
 from ..fem.parameters import MMHG_TO_MPA
 from ..solvers.stepping import LevelRecord
 
-# restart.npz keys of the path's state (the rest of the file is a load-stepping run's)
-_STATE_KEYS = ("arc_increment", "arc_load_increment", "arc_length", "arc_displacement_scale",
-               "arc_force_scale", "arc_step", "arc_limit_points")
-
 
 class PathFailure(SolverFailure):
     """The path could not be followed further and found no limit load short of the target."""
@@ -47,6 +43,14 @@ def limit_point_report(point) -> dict:
             "refined": point.refined}
 
 
+def bifurcation_report(point) -> dict:
+    """A bifurcation point as summary.json lists it (IOP in mmHg)."""
+    lo, hi = point.load_bracket
+    return {"iop_mmHg": point.load_parameter / MMHG_TO_MPA, "iop_bracket_mmHg": [lo / MMHG_TO_MPA, hi / MMHG_TO_MPA],
+            "apex_displacement_mm": point.metric, "step": point.step, "negative_pivots": list(point.pivots),
+            "refined": point.refined}
+
+
 def level_record(arc_step, wall_s: float) -> LevelRecord:
     """An ArcStep as the run records a level, its path data in `path`."""
     path = {"load_factor": None, "stable": arc_step.stable, "negative_pivots": arc_step.negative_pivots,
@@ -64,6 +68,7 @@ class PathRun:
         self.scene, self.model, self.solver = scene, model, solver
         self.target_mmHg = scene.loading.levels()[-1]
         self.limit_points: list[dict] = []
+        self.bifurcation_points: list[dict] = []
         self.end = ""
         self._start(restart)
 
@@ -72,7 +77,7 @@ class PathRun:
         if not state:
             self.solver.start()
             return
-        self.limit_points = json.loads(str(state["arc_limit_points"]))
+        self.limit_points, self.bifurcation_points = json.loads(str(state["arc_limit_points"]))
         increment = self._vector_from_grid(state["arc_increment"])
         try:
             self.solver.start(increment=increment, load_increment=float(state["arc_load_increment"]),
@@ -103,6 +108,8 @@ class PathRun:
                 break
             if step.limit_point is not None:
                 self.limit_points.append(limit_point_report(step.limit_point))
+            if step.bifurcation_point is not None:
+                self.bifurcation_points.append(bifurcation_report(step.bifurcation_point))
             record = level_record(step, time.perf_counter() - t0)
             record.path["load_factor"] = record.iop_mmHg / self.target_mmHg
             on_point(record)
@@ -130,7 +137,7 @@ class PathRun:
         return {"arc_increment": increment, "arc_load_increment": np.array(solver.load_increment),
                 "arc_length": np.array(solver.arc_length), "arc_displacement_scale": np.array(solver.displacement_scale),
                 "arc_force_scale": np.array(solver.force_scale), "arc_step": np.array(solver.step),
-                "arc_limit_points": np.array(json.dumps(self.limit_points))}
+                "arc_limit_points": np.array(json.dumps([self.limit_points, self.bifurcation_points]))}
 
     def _grid_values(self, vec):
         """vec in grid node order, (n, 3), on rank 0 (collective)."""

@@ -273,7 +273,8 @@ class Job:
             summary["damage_progression"] = self.progression.report()
         if self.path is not None:
             summary["path"] = {"end": self.path.end, "target_iop_mmHg": self.path.target_mmHg,
-                               "limit_load": self.path.limit_load, "limit_points": self.path.limit_points}
+                               "limit_load": self.path.limit_load, "limit_points": self.path.limit_points,
+                               "bifurcation_points": self.path.bifurcation_points}
         out.write_json(self.outdir / "summary.json", summary)
         out.write_curve_csv(self.outdir / "curve.csv", self.steps)
         iop = np.array([s["iop_mmHg"] for s in self.steps])

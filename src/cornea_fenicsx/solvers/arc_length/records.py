@@ -33,6 +33,31 @@ class LimitPoint:
 
 
 @dataclass(frozen=True)
+class BifurcationPoint:
+    """Where the tangent's negative-pivot count changed between two converged steps with no
+    load extremum (an eigenvalue crossed zero: a bifurcation), bracketed by bisection on the arc.
+
+    load_parameter  the middle of the final bracket's loads
+    load_bracket    (load, load) of the two equilibria that bracket it, the counts differing
+    metric          the solver's displacement metric at the bracket's earlier end (mm)
+    step            the index of the step whose arc holds it
+    arc_length      its distance from point step − 1 (the middle of the final bracket)
+    pivots          (before, after): the counts on either side
+    evaluations     arc steps the bisection took
+    refined         whether the bracket's loads met limit_tolerance
+    The branch that bifurcates is not followed: the path goes on along the one it was on."""
+
+    load_parameter: float
+    load_bracket: tuple
+    metric: float
+    step: int
+    arc_length: float
+    pivots: tuple
+    evaluations: int
+    refined: bool
+
+
+@dataclass(frozen=True)
 class ArcStep:
     """One step of the path.
 
@@ -49,6 +74,7 @@ class ArcStep:
     load_direction    the sign of dλ/ds at the point, +1 or −1 (going on, the load rises / falls)
     limit_point       the limit point refined between the previous point and this one, if any
     bifurcation       the negative-pivot count changed without a load extremum between them
+    bifurcation_point its bisection (`BifurcationPoint`), when bifurcation
     metric            the solver's displacement metric at the point (mm)
     on_target         the point lies on target_load (the crossing step was redone so)
     reason            why the step failed, or "" when it converged
@@ -69,6 +95,7 @@ class ArcStep:
     metric: float
     on_target: bool = False
     reason: str = ""
+    bifurcation_point: Optional[BifurcationPoint] = None
 
     @property
     def is_limit(self) -> bool:
@@ -84,5 +111,6 @@ class ArcTrace:
 
     steps: list = field(default_factory=list)
     limit_points: list = field(default_factory=list)
+    bifurcation_points: list = field(default_factory=list)
     reason: str = ""
     converged: bool = True

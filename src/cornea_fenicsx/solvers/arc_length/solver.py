@@ -32,7 +32,7 @@ from petsc4py import PETSc
 
 from .constraint import ArcMetric
 from .options import ArcLengthOptions
-from .records import ArcStep, ArcTrace, LimitPoint
+from .records import ArcStep, ArcTrace, BifurcationPoint, LimitPoint
 from .stability import LimitBracket, classify
 from .tangent import FactorisationFailed, TangentSystem
 
@@ -149,6 +149,7 @@ class ArcLengthSolver:
         trial = self._trial  # _land may have swapped in the landed point
         limit, bifurcation = classify(base.sign, trial.sign, base.pivots, trial.pivots)
         point = self._refine(base, trial, ds) if limit else None
+        branch = self._bisect_bifurcation(base, trial, ds) if bifurcation else None
         self.step += 1
         trial.u.copy(self.increment)
         self.increment.axpy(-1.0, base.u)
@@ -161,7 +162,7 @@ class ArcLengthSolver:
             self.limit_points.append(point)
         record = ArcStep(self.step, True, float(trial.load), ds, iterations, norms, cutbacks, trial.pivots,
                          None if trial.pivots is None else trial.pivots == 0, trial.sign, point,
-                         bifurcation, self._metric, on_target)
+                         bifurcation, self._metric, on_target, bifurcation_point=branch)
         self._check_end(crossed, on_target)
         return record
 
@@ -272,6 +273,27 @@ class ArcLengthSolver:
                           "maximum" if base.sign > 0 else "minimum", float(best_s), float(error), evaluations,
                           bool(refined))
 
+    def _bisect_bifurcation(self, base: _Point, trial: _Point, ds: float) -> BifurcationPoint:
+        """Bisection on the arc from base for where the pivot count changes (each evaluation an
+        arc step from base into the spare point), until the bracket's loads agree to
+        limit_tolerance."""
+        o, p = self.options, self._spare
+        lo, hi, load_lo, load_hi = 0.0, ds, base.load, trial.load
+        evaluations = 0
+        while evaluations < o.max_refinements and abs(load_hi - load_lo) > o.limit_tolerance * abs(load_hi):
+            s = 0.5 * (lo + hi)
+            evaluations += 1
+            if not self._arc_step(base, s, p)[0]:
+                break
+            if p.pivots == base.pivots:
+                lo, load_lo = s, p.load
+            else:
+                hi, load_hi = s, p.load
+        refined = abs(load_hi - load_lo) <= o.limit_tolerance * abs(load_hi)
+        return BifurcationPoint(0.5 * (load_lo + load_hi), (float(load_lo), float(load_hi)), self._measure(base.u),
+                                self.step + 1, 0.5 * (lo + hi), (base.pivots, trial.pivots), evaluations,
+                                bool(refined))
+
     def _check_end(self, crossed: bool, on_target: bool) -> None:
         o = self.options
         if on_target:
@@ -308,6 +330,8 @@ class ArcLengthSolver:
             out.steps.append(record)
             if record.limit_point is not None:
                 out.limit_points.append(record.limit_point)
+            if record.bifurcation_point is not None:
+                out.bifurcation_points.append(record.bifurcation_point)
             if on_step is not None:
                 on_step(record)
         out.reason, out.converged = self.reason, all(s.converged for s in out.steps)
