@@ -15,6 +15,7 @@ import pytest
 import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py)
 from petsc4py import PETSc
 
+from _von_mises import gather  # the whole vector on every rank
 from cornea_fenicsx.errors import InputError
 from cornea_fenicsx.solvers.dynamic_relaxation.solver import DRResult, DynamicRelaxation
 from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
@@ -119,16 +120,6 @@ class Springs:
     def solver(self, options, **kw):
         return DynamicRelaxation(self.residual, self.tangent, options, self.comm,
                                  tangent_matrix=self.K, **kw)
-
-
-def gather(x):
-    """The whole vector on every rank (test only)."""
-    scatter, full = PETSc.Scatter.toAll(x)
-    scatter.scatter(x, full, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
-    out = full.getArray().copy()
-    scatter.destroy()
-    full.destroy()
-    return out
 
 
 def fixed_fixed_chain(comm, n=50, k=1.0, f=1.0, cubic=False):
