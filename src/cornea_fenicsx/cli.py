@@ -149,6 +149,40 @@ def cmd_unload(args) -> int:
     return 0
 
 
+def _add_treat_args(p) -> None:
+    p.add_argument("scene", type=Path, help="scene file (TOML) with [crosslinking] and/or [surgery]; its "
+                   "geometry is the measured one at its last IOP level")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene value (repeatable)")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="output directory (default results/<scene name>-treat)")
+    p.add_argument("--no-unload", action="store_true",
+                   help="the scene's reference is already stress-free (e.g. cornea unload's unloaded-scene.toml)")
+    p.add_argument("--tolerance-um", type=float, default=1.0, help="unload tolerance (um, default 1)")
+    p.add_argument("--max-iterations", type=int, default=30, help="unload reference updates allowed")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def cmd_treat(args) -> int:
+    """Exit 0 done, 2 invalid input (a bad treatment too), 3 a failed solve or unload."""
+    from mpi4py import MPI
+
+    summary, outdir = commands.treat(args.scene, args.set, args.output, not args.no_unload, args.tolerance_um,
+                                     args.max_iterations, args.quiet, MPI.COMM_WORLD)
+    if MPI.COMM_WORLD.rank == 0 and not args.quiet:
+        block = summary["treatment"]
+        text = (f"{block['iop_mmHg']:g} mmHg, {' + '.join(block['kinds'])}: apex displacement "
+                f"{block['apex_displacement_mm']['pre']:.4f} -> {block['apex_displacement_mm']['post']:.4f} mm")
+        if "kmax" in block:
+            text += f", Kmax {block['kmax']['pre']['power_D']:.2f} -> {block['kmax']['post']['power_D']:.2f} D"
+        if "prk" in block:
+            prk = block["prk"]
+            text += (f", central power change {prk['achieved_keratometric_D']:+.2f} D (intended "
+                     f"{prk['intended_keratometric_D']:+.2f} D keratometric)")
+        print(text + f"; results in {outdir}")
+    return 0
+
+
 COMMANDS = {
     "mesh": (cmd_mesh, _add_mesh_args, "build the hexahedral cornea mesh and report it"),
     "check": (cmd_check, _add_scene_arg, "validate a scene file"),
@@ -156,6 +190,7 @@ COMMANDS = {
     "export": (cmd_export, _add_export_args, "write the discretised model as arrays (.npz)"),
     "calibrate": (cmd_calibrate, _add_calibrate_args, "fit material parameters to an IOP-apex curve"),
     "unload": (cmd_unload, _add_unload_args, "find the stress-free geometry of a measured (loaded) one"),
+    "treat": (cmd_treat, _add_treat_args, "unload, treat (cross-linking, PRK), reload and compare"),
 }
 
 

@@ -15,8 +15,12 @@ RECORDED = json.loads((ROOT / "tests" / "data" / "demo_apex.json").read_text())
 NO_OUTPUTS = ["output.fields=false", "output.plots=false", "output.clinical=false"]
 
 
+# `cornea treat` demos (docs/treatments.md; `cornea run` refuses [surgery]): tests/workflows/test_treat.py
+TREAT_DEMOS = {"keratoconus-cxl.toml", "prk-myopia.toml"}
+
+
 def test_every_demo_is_recorded():
-    assert sorted(RECORDED) == sorted(p.name for p in (ROOT / "demos").glob("*.toml"))
+    assert sorted(RECORDED) == sorted(p.name for p in (ROOT / "demos").glob("*.toml") if p.name not in TREAT_DEMOS)
 
 
 @pytest.mark.serial  # the partition changes the round-off, not the answer (cli tests: serial = MPI)

@@ -2,7 +2,8 @@
 
 `law` is a `constitutive.MooneyRivlinMatrix` (or its copy with dolfinx Constants for floats,
 `fem.forms.symbolic_parameters`). Ψ = K/4 (J² − 1 − 2 ln J) + s [μ1/2 (Ī1 − 3) + μ2/2 (Ī2 − 3)],
-C̄ = J^−2/3 C, in MPa; the damage factor s = 1 − d scales μ1, μ2 but never K.
+C̄ = J^−2/3 C, in MPa; the damage factor s = 1 − d scales μ1, μ2 but never K; `scale` may
+be a pair (s1, s2) for μ1 and μ2 apart (cross-linking: damage times each treatment factor).
 """
 
 from __future__ import annotations
@@ -21,7 +22,18 @@ def isochoric_energy(law, F, scale=1.0):
     Cbar = J ** (-2.0 / 3.0) * F.T * F
     I1 = ufl.tr(Cbar)
     I2 = 0.5 * (I1**2 - ufl.tr(Cbar * Cbar))
-    return scale * (0.5 * law.mu1_MPa * (I1 - 3.0) + 0.5 * law.mu2_MPa * (I2 - 3.0))
+    s1, s2 = _scales(scale)
+    if s1 is s2:
+        return s1 * (0.5 * law.mu1_MPa * (I1 - 3.0) + 0.5 * law.mu2_MPa * (I2 - 3.0))
+    return 0.5 * s1 * law.mu1_MPa * (I1 - 3.0) + 0.5 * s2 * law.mu2_MPa * (I2 - 3.0)
+
+
+def _scales(scale):
+    """(s1, s2) scaling μ1 and μ2: one factor for both (damage), or a pair (cross-linking
+    stiffens μ1 and μ2 by their own factors)."""
+    if isinstance(scale, tuple):
+        return scale
+    return scale, scale
 
 
 def strain_energy(law, F, scale=1.0):
@@ -48,5 +60,9 @@ def isochoric_stress(law, F, scale=1.0):
     I2 = 0.5 * (I1**2 - ufl.tr(C * C))
     FinvT = ufl.inv(F).T
     Jm23 = J ** (-2.0 / 3.0)
-    return scale * (law.mu1_MPa * Jm23 * (F - I1 / 3.0 * FinvT)
-                    + law.mu2_MPa * Jm23**2 * (I1 * F - F * C - 2.0 / 3.0 * I2 * FinvT))
+    s1, s2 = _scales(scale)
+    if s1 is s2:
+        return s1 * (law.mu1_MPa * Jm23 * (F - I1 / 3.0 * FinvT)
+                     + law.mu2_MPa * Jm23**2 * (I1 * F - F * C - 2.0 / 3.0 * I2 * FinvT))
+    return (s1 * law.mu1_MPa * Jm23 * (F - I1 / 3.0 * FinvT)
+            + s2 * law.mu2_MPa * Jm23**2 * (I1 * F - F * C - 2.0 / 3.0 * I2 * FinvT))

@@ -13,9 +13,11 @@ import dataclasses
 import dolfinx
 import ufl
 
+from ..constitutive.crosslinking import CrosslinkingParameters
 from ..constitutive.damage import DamageParameters
 from ..constitutive.materials import Materials
 from . import ecm
+from .crosslinking import CrosslinkingForms
 from .fibres import dg0_fields, strain_energy as fibre_strain_energy
 from .mesh import FACET_TAGS
 from .parameters import ModelParameters
@@ -71,7 +73,8 @@ class CorneaForms:
     dolfinx Constants (`set_materials`), so a new material needs no recompilation."""
 
     def __init__(self, cornea_mesh, u, pressure, materials: Materials, params: ModelParameters,
-                 damage: DamageParameters, limbus: str):
+                 damage: DamageParameters, limbus: str,
+                 crosslinking: CrosslinkingParameters = CrosslinkingParameters()):
         msh = cornea_mesh.mesh
         self.cmesh, self.u, self.params = cornea_mesh, u, params
         V = u.function_space
@@ -88,7 +91,8 @@ class CorneaForms:
         # the damage's severity (1: the scene's field; CorneaModel.set_damage_severity)
         self.damage_severity = dolfinx.fem.Constant(msh, 1.0)
         scale = 1.0 - damage_ufl(damage, ufl.SpatialCoordinate(msh), self.damage_severity) if damage.active else 1.0
-        fibres = self._fibre_energy(F, materials, scale, dx) if params.kind == "variance-based" else None
+        fibre_scale, scale = self._treated(cornea_mesh, crosslinking, scale)
+        fibres = self._fibre_energy(F, materials, fibre_scale, dx) if params.kind == "variance-based" else None
         energy = (ecm.isochoric_energy(self.matrix, F, scale) * dx
                   + ecm.volumetric_energy(self.matrix, ufl.det(F)) * dx_vol)
         # the ECM by its closed-form stress (half the kernel of ufl.derivative: the residual is
@@ -114,6 +118,15 @@ class CorneaForms:
         self.jacobian = compile_form(ufl.derivative(residual, u, du))
         self.pressure_load = compile_form(pressure_form)
         self.energy = compile_form(energy)
+
+    def _treated(self, cornea_mesh, crosslinking: CrosslinkingParameters, scale):
+        """(VB fibre scale, ECM scale) with cross-linking: the damage factor times the k1 factor,
+        and times the μ1 and μ2 factors (a pair); both `scale` when untreated."""
+        self.crosslinking = None
+        if not crosslinking.active:
+            return scale, scale
+        self.crosslinking = cxl = CrosslinkingForms(cornea_mesh, crosslinking)
+        return scale * cxl.factor("k1"), (scale * cxl.factor("mu1"), scale * cxl.factor("mu2"))
 
     @property
     def load_per_unit_pressure(self):

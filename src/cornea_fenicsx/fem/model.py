@@ -14,10 +14,12 @@ import dolfinx.fem.petsc as fp
 import numpy as np
 from petsc4py import PETSc
 
+from ..constitutive.crosslinking import CrosslinkingParameters
 from ..constitutive.damage import DamageParameters
 from ..constitutive.materials import Materials
 from ..microstructure.trusswork import build_trusswork
 from .boundary import boundary_conditions, dirichlet_dofs
+from .crosslinking import truss_factors
 from .dofmap import GridDofMap
 from .forms import CorneaForms, damage_field
 from .mesh import CorneaMesh
@@ -34,19 +36,22 @@ class CorneaModel(ModelObservables):
     posterior limbus ring fixed: the section rotates freely, no bending moment) or 'roller'
     (u.nu = 0 on the limbus face by a penalty: with radial node columns on a sphere the cap is a
     sector of the full shell, the analytic verification of docs/accuracy.md).
-    damage: the keratoconus field scaling k1, epsilon, mu1, mu2 (never K).
+    damage: the keratoconus field scaling k1, epsilon, mu1, mu2 (never K); crosslinking: the
+    CXL field stiffening them (never K), times the damage factor (fem/crosslinking.py).
     Call `close()` when done: it destroys the PETSc objects the model holds."""
 
     def __init__(self, cornea_mesh: CorneaMesh, materials: Materials = Materials(),
                  params: ModelParameters = ModelParameters(), limbus: str = "clamped",
-                 damage: DamageParameters = DamageParameters()):
+                 damage: DamageParameters = DamageParameters(),
+                 crosslinking: CrosslinkingParameters = CrosslinkingParameters()):
         self.cmesh, self.materials, self.params = cornea_mesh, materials, params
-        self.limbus, self.damage = check_limbus(limbus), damage
+        self.limbus, self.damage, self.crosslinking = check_limbus(limbus), damage, crosslinking
         msh = cornea_mesh.mesh
         self.V = dolfinx.fem.functionspace(msh, ("Lagrange", params.degree, (3,)))
         self.u = dolfinx.fem.Function(self.V, name="displacement")
         self.pressure = dolfinx.fem.Constant(msh, 0.0)  # MPa
-        self.forms = CorneaForms(cornea_mesh, self.u, self.pressure, materials, params, damage, limbus)
+        self.forms = CorneaForms(cornea_mesh, self.u, self.pressure, materials, params, damage, limbus,
+                                 crosslinking)
         self.bcs = boundary_conditions(self.V, cornea_mesh, limbus)
         self.bc_dofs = dirichlet_dofs(self.bcs)
         self.dofmap = GridDofMap(cornea_mesh, self.V)
@@ -55,8 +60,10 @@ class CorneaModel(ModelObservables):
         if params.kind == "coupled":
             mid = self.trusswork.midpoints(cornea_mesh.grid.nodes)
             self._truss_damage = damage.at(mid[:, 0], mid[:, 1])  # d at each truss's midpoint
-            self.trusses = TrussAssembler(cornea_mesh, self.V, self.dofmap, self.trusswork,
-                                          materials, area_scale=1.0 - self._truss_damage)
+            # the CXL factor at each truss's midpoint (k1 for collagen, epsilon for crosslinks)
+            self._truss_treatment = truss_factors(crosslinking, cornea_mesh.grid, self.trusswork)
+            self.trusses = TrussAssembler(cornea_mesh, self.V, self.dofmap, self.trusswork, materials,
+                                          area_scale=(1.0 - self._truss_damage) * self._truss_treatment)
 
     @property
     def comm(self):
@@ -115,7 +122,7 @@ class CorneaModel(ModelObservables):
         cornea, 1 the scene's keratoconus; for a damage progression at a fixed IOP."""
         self.forms.damage_severity.value = float(severity)
         if self.trusses is not None:
-            self.trusses.set_area_scale(1.0 - float(severity) * self._truss_damage)
+            self.trusses.set_area_scale((1.0 - float(severity) * self._truss_damage) * self._truss_treatment)
 
     @property
     def damage_severity(self) -> float:

@@ -195,3 +195,36 @@ def plot_progression(path: Path, steps: list[dict]) -> None:
         ax.grid(alpha=0.3)
     axes[1].set_title(f"damage progression at {iop:g} mmHg", fontsize=10)
     save_figure(fig, path, tight=False)
+
+
+# ----------------------------------------------------------------------------- treatments
+
+def plot_treatment_profiles(path: Path, sections: list, iop_mmHg: float) -> None:
+    """SI meridian sections before and after a treatment (`cornea treat`): `sections` is a list
+    of (label, grid, displacement or None, style, colour), each drawn with `si_section`."""
+    fig, ax = figure((7, 3.4), (0.10, 0.15, 0.86, 0.72))
+    for label, grid, disp, style, colour in sections:
+        for name, (y, z) in si_section(grid, disp).items():
+            ax.plot(y, z, style, color=colour, lw=1, label=label if name == "anterior" else None)
+    ax.set_xlabel("y, superior-inferior (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="lower center", fontsize=8)
+    ax.set_title(f"SI meridian section, pre and post treatment ({iop_mmHg:g} mmHg)")
+    save_figure(fig, path, tight=False)
+
+
+def plot_difference_map(path: Path, x_mm, y_mm, values, title: str, label: str, marker=None) -> None:
+    """An en-face map of a post − pre difference on a diverging scale centred on 0 (blue:
+    less, red: more). x_mm, y_mm: 1-d axes of a regular grid (values[iy, ix], NaN off the
+    zone) or 2-d node positions (a grid's columns)."""
+    v = np.asarray(values, dtype=float)
+    span = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 0.0
+    span = span if span > 0 else 1.0
+    levels = np.linspace(-span, span, 21)
+    fig, ax = figure((5.5, 4.6), _MAP_AXES)
+    cs = ax.contourf(x_mm, y_mm, v, levels=levels, cmap="RdBu_r", extend="neither")
+    fig.colorbar(cs, cax=fig.add_axes(_MAP_COLORBAR), label=label)
+    if marker is not None:
+        ax.plot(*marker, "k+", ms=12, mew=2)
+    finish_map(fig, ax, path, title)

@@ -146,3 +146,21 @@ def unload(scene_path: Path, overrides, outdir: Path | None, tolerance_um: float
     if verbose:
         print(f"unloaded at {result.iop_mmHg:g} mmHg in {result.iterations} iterations (max surface "
               f"mismatch {result.mismatch_mm[-1] * 1e3:.3g} um); results in {outdir}")
+
+
+def treat(scene_path: Path, overrides, outdir: Path | None, unload: bool, tolerance_um: float,
+          max_iterations: int, quiet: bool, comm):
+    """`cornea treat`: (summary on rank 0, output directory). Unload, treat, reload, compare
+    (workflows/treat.py)."""
+    from .treat import TreatSettings, check_treatable, treat as run_treatment
+
+    scene, _ = _scene(scene_path, overrides, comm)
+    check_treatable(scene)
+    if not (math.isfinite(tolerance_um) and tolerance_um > 0):
+        raise InputError("--tolerance-um", f"must be a positive number (got {tolerance_um})")
+    if max_iterations < 0:
+        raise InputError("--max-iterations", f"must be >= 0 (got {max_iterations})")
+    outdir = outdir or Path("results") / f"{scene_path.stem}-treat"
+    settings = TreatSettings(unload=unload, tolerance_mm=tolerance_um * 1e-3, max_iterations=max_iterations,
+                             quiet=quiet)
+    return run_treatment(scene, outdir, comm, settings), outdir

@@ -6,6 +6,7 @@ from __future__ import annotations
 import platform
 
 from .. import __version__
+from ..errors import InputError
 from .reference import scene_geometry
 from .scene import Scene
 
@@ -17,10 +18,13 @@ def build_model(scene: Scene, comm, cmesh=None):
     from ..fem.mesh import create
     from ..fem.model import CorneaModel
 
+    if scene.surgery.active:  # a new geometry: treat.py builds it (ablated reference nodes)
+        raise InputError("surgery.kind", f"'{scene.surgery.kind}' changes the cornea's geometry: run the "
+                         "scene with `cornea treat` (unload, ablate, reload)")
     if cmesh is None:
         cmesh = create(scene_geometry(scene), scene.resolved_mesh, comm)
     return CorneaModel(cmesh, scene.materials, scene.model, limbus=scene.loading.limbus,
-                       damage=scene.damage)
+                       damage=scene.damage, crosslinking=scene.crosslinking)
 
 
 def make_solver(scene: Scene, model, monitor=None):

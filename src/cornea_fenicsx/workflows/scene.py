@@ -13,11 +13,13 @@ import functools
 from dataclasses import dataclass, field
 
 from ..analysis.resolution import ResolutionChoice, choose
+from ..constitutive.crosslinking import CrosslinkingParameters
 from ..constitutive.damage import DamageParameters
 from ..constitutive.materials import Materials
 from ..errors import InputError
 from ..fem.parameters import LIMBUS_KINDS, SYMMETRIC_TANGENT_LIMBUS, ModelParameters
 from ..geometry.biconic import CorneaGeometry
+from ..geometry.ablation import SurgeryParameters
 from ..geometry.elevation_map import TopographyParameters
 from ..geometry.grid import MeshParameters
 from ..solvers.arc_length.options import ArcLengthOptions
@@ -26,6 +28,7 @@ from ..solvers.newton_options import NewtonOptions
 from ..validation import in_range, require, require_bool, require_choice, require_integer, require_number
 from .reference import check_scene, surface_symmetry
 from .schema import build
+from .treatment import check_treatments
 
 SOLVER_METHODS = ("newton", "dynamic-relaxation", "arc-length")
 
@@ -118,9 +121,12 @@ class Scene:
     output: OutputParameters = field(default_factory=OutputParameters)
     damage: DamageParameters = field(default_factory=DamageParameters)
     topography: TopographyParameters = field(default_factory=TopographyParameters)
+    crosslinking: CrosslinkingParameters = field(default_factory=CrosslinkingParameters)
+    surgery: SurgeryParameters = field(default_factory=SurgeryParameters)
 
     def __post_init__(self):
         check_scene(self)  # topography vs geometry and symmetry (reference.py)
+        check_treatments(self)  # zone sizes, the residual bed, symmetry (treatment.py)
         sym, dmg = self.mesh.symmetry, self.damage
         if sym in ("half", "quarter") and not dmg.symmetric_about_x0:
             raise InputError("mesh.symmetry", f"'{sym}' needs damage.centre_x_mm = 0 (the cone "
@@ -154,8 +160,9 @@ class Scene:
         if (n_meridian or self.mesh.n_meridian) % 2:
             return "full"
         about_x0, about_y0 = surface_symmetry(self)  # an elevation map may break either plane
-        if self.damage.symmetric_about_x0 and about_x0:
-            return "quarter" if self.damage.symmetric_about_y0 and about_y0 else "half"
+        cxl = self.crosslinking  # an off-centre cross-linking zone too
+        if self.damage.symmetric_about_x0 and cxl.symmetric_about_x0 and about_x0:
+            return "quarter" if self.damage.symmetric_about_y0 and cxl.symmetric_about_y0 and about_y0 else "half"
         return "full"
 
     @property
