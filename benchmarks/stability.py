@@ -31,12 +31,14 @@ y = IOP; filled = level converged, cross = the level that failed, per solver), a
 
     .venv/bin/python benchmarks/stability.py [--quick] [--timeout 600] [--solvers ...]
         [--variants ...] [--d-max 0,0.9,1] [--n-meridian 26] [--keep DIR] [--append] [--plot-only]
+
+--methods-map: the map by load increment, scene, method and cut-backs off/on (issue 16), in
+benchmarks/stability_methods.py; `stability.py --methods-map [options]` runs it.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 from pathlib import Path
@@ -155,8 +157,20 @@ def plot(rows, path: Path) -> None:
     plt.close(fig)
 
 
+# ---------------------------------------------------------------------------------------------
+# --methods-map (issue 16, part 5): load increment x scene x method, cut-backs off and on
+# ---------------------------------------------------------------------------------------------
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--methods-map" in argv:
+        import stability_methods
+
+        return stability_methods.main([a for a in argv if a != "--methods-map"])
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--methods-map", action="store_true",
+                    help="the map by load increment, scene, method and cut-backs off/on (issue 16; "
+                         "`--methods-map --help` for its options)")
     ap.add_argument("--quick", action="store_true", help="N_M = 12, Newton and DR-Rayleigh only")
     ap.add_argument("--n-meridian", type=int, default=None)
     ap.add_argument("--solvers", default=None, help="comma-separated, of " + ", ".join(SOLVERS))
