@@ -230,3 +230,12 @@ def finish(rows: list[dict], csv_path: Path, png_path: Path, write_csv, print_ta
 
 def progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def print_bugs(rows: list[dict], name) -> None:
+    """The runs that must not happen (a timeout, a crash, input refused), each with the command
+    that reproduces it; name(row) labels a run."""
+    for r in rows:
+        if r["status"] in ("timeout", "crash", "bad-input"):
+            print(f"\nBUG? {name(r)}: {r['status']} (exit {r['exit']}) after {r['wall_s']:.0f} s: "
+                  f"{r['failure'] or r.get('stderr_tail', '')}\n  reproduce: {r['command']}")

@@ -102,10 +102,7 @@ def print_table(rows) -> None:
         print(f"{r['variant']:<12} {r['solver']:<16} {r['d_max']:>5g} {r['status']:<8} {r['exit']:>4} "
               f"{r['highest_level_mmHg']:>7g} {r['last_converged_mmHg']:>7.3g} {r['wall_s']:>7.1f} "
               f"{r['iterations']:>7} {r['cutbacks']:>4}  {r['reason']}")
-    for r in rows:
-        if r["status"] in ("timeout", "crash", "bad-input"):
-            print(f"\nBUG? {run_name(r)}: {r['status']} (exit {r['exit']}) after {r['wall_s']:.0f} s: "
-                  f"{r['failure'] or r.get('stderr_tail', '')}\n  reproduce: {r['command']}")
+    R.print_bugs(rows, run_name)
 
 
 def plot(rows, path: Path) -> None:

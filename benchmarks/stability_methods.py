@@ -193,10 +193,7 @@ def mm_print_table(rows) -> None:
               f"{r['last_converged_mmHg']:>7.4g} "
               f"{r['limit_load_mmHg']:>7.4g} {r['wall_s']:>6.1f} {r['iterations']:>6} {r['cutbacks']:>4}  "
               f"{r['reason'][:90]}")
-    for r in rows:
-        if r["status"] in ("timeout", "crash", "bad-input"):
-            print(f"\nBUG? {mm_name(r)}: {r['status']} (exit {r['exit']}) after {r['wall_s']:.0f} s: "
-                  f"{r['failure'] or r.get('stderr_tail', '')}\n  reproduce: {r['command']}")
+    R.print_bugs(rows, mm_name)
 
 
 def mm_plot(rows, path: Path) -> None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .zone import CentredZone
 from ..validation import is_finite, require, require_bool, require_choice, require_number
 
 PROFILES = ("step", "exponential")
@@ -27,7 +28,7 @@ FACTORS = ("k1_factor", "epsilon_factor", "mu1_factor", "mu2_factor")
 
 
 @dataclass(frozen=True)
-class CrosslinkingParameters:
+class CrosslinkingParameters(CentredZone):
     """enabled: off by default. Zone: diameter and centre (mm); depth_um: treated depth from the
     anterior surface; profile 'step' | 'exponential' (decay_length_um λ); edge_width_mm: the
     smooth radial edge (0: a sharp rim); factors > 0 for collagen k1 (and the VB fibre k1),
@@ -68,15 +69,6 @@ class CrosslinkingParameters:
     @property
     def active(self) -> bool:
         return self.enabled
-
-    @property
-    def symmetric_about_x0(self) -> bool:
-        """Mirror symmetry about x = 0 (a half model stays valid)."""
-        return not self.active or self.centre_x_mm == 0.0
-
-    @property
-    def symmetric_about_y0(self) -> bool:
-        return not self.active or self.centre_y_mm == 0.0
 
     @property
     def factors(self) -> dict:

@@ -12,11 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .zone import CentredZone
 from ..validation import is_finite, require, require_integer, require_number
 
 
 @dataclass(frozen=True)
-class DamageParameters:
+class DamageParameters(CentredZone):
     """d_max in [0, 1) (0: healthy), radius_mm > 0, cone centre (centre_x_mm, centre_y_mm)."""
 
     d_max: float = 0.0
@@ -41,15 +42,6 @@ class DamageParameters:
     @property
     def active(self) -> bool:
         return self.d_max > 0.0
-
-    @property
-    def symmetric_about_x0(self) -> bool:
-        """Mirror symmetry about x = 0 (the half model stays valid)."""
-        return not self.active or self.centre_x_mm == 0.0
-
-    @property
-    def symmetric_about_y0(self) -> bool:
-        return not self.active or self.centre_y_mm == 0.0
 
     def at(self, x, y):
         """d at in-plane points (numpy)."""
