@@ -9,7 +9,13 @@ Linear solvers (all direct ones MUMPS):
   (docs/performance.md). Refused (InputError, when `NewtonSolver` is built) on a model whose
   tangent is not symmetric;
 - 'lu': MUMPS LU, always;
-- 'gmres-gamg': GMRES + GAMG with the rigid-body near-nullspace, for large meshes.
+- 'gmres-gamg': GMRES + GAMG with the rigid-body near-nullspace, for large meshes. Its
+  tolerance per Newton iteration follows `linear_tolerance`: "fixed" (default) solves every
+  system to ksp_rtol = 1e-10; "eisenstat-walker" ties it to the nonlinear residual's decrease
+  (PETSc -snes_ksp_ew, version 1, with rtol0 = 0.01 and rtolmax = 0.1: PETSc's 0.3 and 0.9
+  gave directions the line search could not use from the unloaded cornea). Newton's final
+  accuracy is unchanged; whether it pays depends on the mesh (docs/performance.md: 3.5x fewer
+  Krylov iterations at 26x3, more Newton and Krylov iterations at 52x5).
 Any PETSc option can be added (scene `solver.newton.petsc_options`, or `--set`); each solver
 sets them under its own prefix (`petsc_options.py`), and they override the above.
 """
@@ -23,6 +29,7 @@ from ..validation import require, require_choice, require_integer, require_numbe
 
 LINEAR_SOLVERS = ("direct", "lu", "ldlt", "gmres-gamg")
 LINE_SEARCHES = ("bt", "basic", "l2", "cp")
+LINEAR_TOLERANCES = ("eisenstat-walker", "fixed")
 
 
 @dataclass(frozen=True)
@@ -41,6 +48,7 @@ class NewtonOptions:
     jacobian_lag: int = 1
     linear_solver: str = "direct"
     line_search: str = "bt"
+    linear_tolerance: str = "fixed"
     petsc_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -52,6 +60,7 @@ class NewtonOptions:
             require_integer(v, name, f"must be an integer >= 1 (got {v!r})", 1)
         require_choice(self.linear_solver, "linear_solver", LINEAR_SOLVERS)
         require_choice(self.line_search, "line_search", LINE_SEARCHES)
+        require_choice(self.linear_tolerance, "linear_tolerance", LINEAR_TOLERANCES)
         require(isinstance(self.petsc_options, dict), "petsc_options", "must be a table of PETSc option = value")
 
     def factorisation(self, symmetric: bool) -> str | None:
@@ -81,5 +90,7 @@ class NewtonOptions:
         else:
             opts.update({"ksp_type": "gmres", "ksp_rtol": 1e-10, "ksp_max_it": 3000,
                          "ksp_gmres_restart": 100, "pc_type": "gamg"})
+            if self.linear_tolerance == "eisenstat-walker":
+                opts.update({"snes_ksp_ew": None, "snes_ksp_ew_rtol0": 0.01, "snes_ksp_ew_rtolmax": 0.1})
         opts.update({str(k): v for k, v in self.petsc_options.items()})
         return opts
