@@ -62,6 +62,17 @@ def si_columns(grid, u):
     return xt, xb, np.linalg.norm(xt - xb, axis=1), u[top][order_t]
 
 
+def thinning(grid, u):
+    """The thinnest point of the SI meridian and its largest local thinning: reference minus
+    deformed thickness of the x = 0 node columns, maximised along y (the "local thinning" the
+    models are compared by), in µm, with the deformed y (mm) of each."""
+    xt, _, t, _ = si_columns(grid, u)
+    _, _, t_ref, _ = si_columns(grid, np.zeros_like(u))
+    k = int(np.argmin(t - t_ref))
+    return {"thinnest_si_um": float(1000 * t.min()), "thinnest_si_y_mm": float(xt[np.argmin(t), 1]),
+            "max_thinning_um": float(1000 * (t_ref - t).max()), "max_thinning_y_mm": float(xt[k, 1])}
+
+
 def plot_profiles(path, pairs, title):
     import matplotlib
     matplotlib.use("Agg")
@@ -115,12 +126,8 @@ def main(argv=None):
     rows = {}
     for label, run in runs.items():
         xt, _, t, _ = si_columns(run["grid"], run["u"])
-        _, _, t_ref, _ = si_columns(run["grid"], np.zeros_like(run["u"]))
         ax.plot(xt[:, 1], 1000 * t, label=label)
-        k = int(np.argmin(t - t_ref))
-        rows[label] = {"apex_mm_15": run["steps"][-1]["apex_displacement_mm"],
-                       "thinnest_si_um": float(1000 * t.min()), "thinnest_si_y_mm": float(xt[np.argmin(t), 1]),
-                       "max_thinning_um": float(1000 * (t_ref - t).max()), "max_thinning_y_mm": float(xt[k, 1])}
+        rows[label] = {"apex_mm_15": run["steps"][-1]["apex_displacement_mm"], **thinning(run["grid"], run["u"])}
     _, _, t_ref, _ = si_columns(grid0, np.zeros((len(grid0.nodes), 3)))
     ax.set_xlabel("y, superior-inferior (mm)")
     ax.set_ylabel("thickness (µm)")
