@@ -39,7 +39,13 @@ def save_figure(fig, path: Path, tight: bool = True) -> None:
 
 
 def finish_map(fig, ax, path: Path, title: str) -> None:
-    """Label an en-face map (x NT, y SI, equal axes), title it and write it atomically."""
+    """Label an en-face map (x NT, y SI, equal axes), title it and write it atomically. Ticks
+    every 2 mm: matplotlib builds each tick anew at every draw, and a map's time is mostly its
+    ticks and their labels."""
+    from matplotlib.ticker import MultipleLocator
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(MultipleLocator(2.0))
     ax.set_aspect("equal")
     ax.set_xlabel("x, nasal-temporal (mm)")
     ax.set_ylabel("y, superior-inferior (mm)")
@@ -107,6 +113,15 @@ def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float)
     save_figure(fig, path, tight=False)
 
 
+def _colorbar(fig, mappable, label: str) -> None:
+    """The map's colour bar at its fixed place, with at most 7 labelled ticks."""
+    from matplotlib.ticker import MaxNLocator
+
+    bar = fig.colorbar(mappable, cax=fig.add_axes(_MAP_COLORBAR), label=label)
+    bar.locator = MaxNLocator(7)
+    bar.update_ticks()
+
+
 def plot_power_map(path, power_map, title: str, marker=None) -> None:
     """PNG of the map with a colour bar in dioptres (0.5 D bands, steep = red, as topographers
     draw them); `marker` (x, y) mm marks e.g. Kmax. Written atomically; call on one rank."""
@@ -118,7 +133,7 @@ def plot_power_map(path, power_map, title: str, marker=None) -> None:
         levels = np.array([lo - 0.5 * step, lo + 0.5 * step])
     fig, ax = figure((5.5, 4.6), _MAP_AXES)
     cs = ax.contourf(power_map.x_mm, power_map.y_mm, p, levels=levels, cmap="jet")
-    fig.colorbar(cs, cax=fig.add_axes(_MAP_COLORBAR), label=f"{power_map.kind} power (D)")
+    _colorbar(fig, cs, f"{power_map.kind} power (D)")
     if marker is not None:
         ax.plot(*marker, "k+", ms=12, mew=2)
     finish_map(fig, ax, path, title)
@@ -131,7 +146,7 @@ def plot_thickness_map(path, pachymetry, title: str,
     t_um = 1000.0 * pachymetry.thickness_mm
     fig, ax = figure((5.5, 4.6), _MAP_AXES)
     cs = ax.contourf(pachymetry.x_mm, pachymetry.y_mm, t_um, levels=20, cmap="viridis")  # nice steps
-    fig.colorbar(cs, cax=fig.add_axes(_MAP_COLORBAR), label="thickness (µm)")
+    _colorbar(fig, cs, "thickness (µm)")
     thin = pachymetry.thinnest(zone_diameter_mm)
     ax.plot(thin.x_mm, thin.y_mm, "r+", ms=12, mew=2, label=f"thinnest {1000 * thin.thickness_mm:.1f} µm")
     ax.legend(loc="upper right", fontsize=8)
