@@ -82,3 +82,15 @@ def test_drawing_processes_leave_the_other_ranks_their_cores(monkeypatch):
     assert drawing_processes(1) == 4
     monkeypatch.setenv(WORKERS_ENV, "0")
     assert drawing_processes(1) == 0
+
+
+@pytest.mark.serial
+def test_without_a_worker_process_the_figures_are_drawn_in_line(tmp_path, monkeypatch):
+    def no_process(*args, **kwargs):
+        raise OSError("Resource temporarily unavailable")
+
+    monkeypatch.setattr(subprocess, "Popen", no_process)
+    plotter = Plotter()
+    assert plotter._worker is None
+    _draw(plotter, tmp_path, 2)
+    assert all((tmp_path / name).stat().st_size > 0 for name in NAMES)

@@ -92,7 +92,12 @@ class Plotter:
     `worker` is False."""
 
     def __init__(self, worker: bool = True):
-        self._worker = _Worker() if worker else None
+        self._worker = None
+        if worker:
+            try:
+                self._worker = _Worker()
+            except OSError:  # no process to be had (limits, a sandbox): the same figures, in line
+                self._worker = None
 
     def submit(self, function: str, *args) -> None:
         """Draw `function(*args)`, in the background: for figures the run does not wait for."""
