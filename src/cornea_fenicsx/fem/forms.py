@@ -27,7 +27,11 @@ from .parameters import ModelParameters
 # reassociate (-ffast-math) more so (docs/performance.md). -fno-finite-math-only keeps NaN/Inf
 # semantics: a collapsed element (J <= 0) must still give a NaN residual that the solvers
 # detect, not whatever the optimiser assumed.
-JIT_OPTIONS = {"cffi_extra_compile_args": ["-O3", "-march=native", "-g0", "-ffast-math", "-fno-finite-math-only"]}
+# timeout: how long a process waits for another compiling the same kernel (FFCx's default,
+# 10 s, is shorter than a VB kernel's compile, 80-135 s: two test workers or runs starting on
+# a cold cache would fail); not part of the kernels' cache key
+JIT_OPTIONS = {"cffi_extra_compile_args": ["-O3", "-march=native", "-g0", "-ffast-math", "-fno-finite-math-only"],
+               "timeout": 900}
 # roller: penalty kappa = ROLLER_PENALTY * K / h on the limbus normal displacement (h the
 # adjacent cell's diameter): on the sphere the penalty error in the apex displacement is
 # ~0.1 / ROLLER_PENALTY (1e-4 here), well below the discretisation error
@@ -90,7 +94,10 @@ class CorneaForms:
                          metadata={"quadrature_degree": params.solid_quadrature})
         # the damage's severity (1: the scene's field; CorneaModel.set_damage_severity)
         self.damage_severity = dolfinx.fem.Constant(msh, 1.0)
-        scale = 1.0 - damage_ufl(damage, ufl.SpatialCoordinate(msh), self.damage_severity) if damage.active else 1.0
+        scale = 1.0
+        if damage.active:  # its numbers as Constants too: a new cone compiles no new kernels
+            symbolic_damage, self._damage_constants = symbolic_parameters(damage, msh)
+            scale = 1.0 - damage_ufl(symbolic_damage, ufl.SpatialCoordinate(msh), self.damage_severity)
         fibre_scale, scale = self._treated(cornea_mesh, crosslinking, scale)
         fibres = self._fibre_energy(F, materials, fibre_scale, dx) if params.kind == "variance-based" else None
         energy = (ecm.isochoric_energy(self.matrix, F, scale) * dx
