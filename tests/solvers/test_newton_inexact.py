@@ -13,6 +13,7 @@ def test_eisenstat_walker_sets_the_forcing_term_only_for_the_iterative_solver():
     assert "snes_ksp_ew" in ew and ew["snes_ksp_ew_rtol0"] == 0.01 and ew["ksp_rtol"] == 1e-10
     assert "snes_ksp_ew" not in NewtonOptions(linear_solver="gmres-gamg").to_petsc(True)
     assert "snes_ksp_ew" not in NewtonOptions(linear_tolerance="eisenstat-walker").to_petsc(True)  # direct
+    assert NewtonOptions(linear_solver="gmres-gamg").to_petsc(True)["mg_levels_pc_type"] == "sor"
 
 
 def _solve(small_model, tolerance):

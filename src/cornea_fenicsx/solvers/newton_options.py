@@ -9,7 +9,9 @@ Linear solvers (all direct ones MUMPS):
   (docs/performance.md). Refused (InputError, when `NewtonSolver` is built) on a model whose
   tangent is not symmetric;
 - 'lu': MUMPS LU, always;
-- 'gmres-gamg': GMRES + GAMG with the rigid-body near-nullspace, for large meshes. Its
+- 'gmres-gamg': GMRES + GAMG with the rigid-body near-nullspace, for large meshes; its level
+  smoothers are Chebyshev + SOR (PETSc's default Jacobi took 3x the Krylov iterations and 2x
+  the time, docs/performance.md). Its
   tolerance per Newton iteration follows `linear_tolerance`: "fixed" (default) solves every
   system to ksp_rtol = 1e-10; "eisenstat-walker" ties it to the nonlinear residual's decrease
   (PETSc -snes_ksp_ew, version 1, with rtol0 = 0.01 and rtolmax = 0.1: PETSc's 0.3 and 0.9
@@ -89,7 +91,7 @@ class NewtonOptions:
                          "mat_mumps_icntl_7": 5})
         else:
             opts.update({"ksp_type": "gmres", "ksp_rtol": 1e-10, "ksp_max_it": 3000,
-                         "ksp_gmres_restart": 100, "pc_type": "gamg"})
+                         "ksp_gmres_restart": 100, "pc_type": "gamg", "mg_levels_pc_type": "sor"})
             if self.linear_tolerance == "eisenstat-walker":
                 opts.update({"snes_ksp_ew": None, "snes_ksp_ew_rtol0": 0.01, "snes_ksp_ew_rtolmax": 0.1})
         opts.update({str(k): v for k, v in self.petsc_options.items()})
