@@ -150,7 +150,8 @@ def test_too_large_a_scene_is_refused_with_estimate_and_limit(monkeypatch):
 def test_check_line_gives_the_estimate(monkeypatch):
     monkeypatch.setenv(memory.LIMIT_ENV, "22.1")
     line = check(DEMO, [])
-    assert line.startswith(f"{DEMO}: valid (coupled, N_M=26, N_L=3, symmetry auto -> quarter, newton; memory ~")
+    assert line.startswith(f"{DEMO}: valid (coupled, N_M=26, N_L=3, symmetry auto -> quarter, newton + direct "
+                           "(auto: the direct solver's ~")
     assert line.endswith(" GiB of 22.1 GiB)")
     quarter = check(DEMO, ['mesh.symmetry="quarter"', 'solver.newton.linear_solver="gmres-gamg"'])
     assert float(quarter.split("memory ~")[1].split()[0]) < float(line.split("memory ~")[1].split()[0])

@@ -18,6 +18,9 @@ Linear solvers (all direct ones MUMPS):
   gave directions the line search could not use from the unloaded cornea). Newton's final
   accuracy is unchanged; whether it pays depends on the mesh (docs/performance.md: 3.5x fewer
   Krylov iterations at 26x3, more Newton and Krylov iterations at 52x5).
+- 'auto': the workflow's choice, made before the solver is built (workflows/memory.py): 'direct'
+  where its factor fits in memory (it is the faster wherever it fits), else 'gmres-gamg'. A
+  NewtonSolver is never given 'auto'.
 Any PETSc option can be added (scene `solver.newton.petsc_options`, or `--set`); each solver
 sets them under its own prefix (`petsc_options.py`), and they override the above.
 """
@@ -29,7 +32,7 @@ from dataclasses import dataclass, field
 from ..errors import InputError
 from ..validation import require, require_choice, require_integer, require_number
 
-LINEAR_SOLVERS = ("direct", "lu", "ldlt", "gmres-gamg")
+LINEAR_SOLVERS = ("auto", "direct", "lu", "ldlt", "gmres-gamg")
 LINE_SEARCHES = ("bt", "basic", "l2", "cp")
 LINEAR_TOLERANCES = ("eisenstat-walker", "fixed")
 
@@ -79,6 +82,8 @@ class NewtonOptions:
     def to_petsc(self, symmetric: bool) -> dict:
         """The PETSc options (keys without a prefix) for a model whose tangent is `symmetric`
         (`Model.tangent_is_symmetric`); the scene's petsc_options override them."""
+        if self.linear_solver == "auto":
+            raise ValueError("linear_solver 'auto' is resolved by the workflow before a solver is built")
         factorisation = self.factorisation(symmetric)
         opts = {"snes_type": "newtonls", "snes_linesearch_type": self.line_search,
                 "snes_rtol": self.rtol, "snes_atol": self.atol, "snes_stol": 0.0,

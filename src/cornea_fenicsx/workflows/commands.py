@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, SolverFailure
-from .memory import check_grid_memory, check_scene_memory
+from .memory import check_grid_memory, check_scene_memory, choose_linear_solver
 from .scene_io import load_scene, scene_to_toml
 
 
@@ -25,8 +25,11 @@ def _scene(scene_path: Path, overrides, comm=None):
 def check(scene_path: Path, overrides) -> str:
     """The one line `cornea check` prints for a valid scene."""
     scene, memory = _scene(scene_path, overrides)
-    return (f"{scene_path}: valid ({scene.model.kind}, {scene.describe_mesh()}, {scene.solver.method}; "
-            f"{memory.describe()})")
+    method = scene.solver.method
+    if method == "newton":
+        choice = choose_linear_solver(scene)
+        method += f" + {choice.linear_solver}" + (f" ({choice.why})" if choice.why.startswith("auto") else "")
+    return f"{scene_path}: valid ({scene.model.kind}, {scene.describe_mesh()}, {method}; {memory.describe()})"
 
 
 def mesh(n_meridian, n_layers, symmetry, thickness_mm=None, output: Path | None = None) -> dict:

@@ -3,6 +3,7 @@ solver of its method; and the versions a result records."""
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 
 from .. import __version__
@@ -27,7 +28,7 @@ def build_model(scene: Scene, comm, cmesh=None):
                        damage=scene.damage, crosslinking=scene.crosslinking)
 
 
-def make_solver(scene: Scene, model, monitor=None):
+def make_solver(scene: Scene, model, monitor=None, linear_solver: str | None = None):
     """The scene's solver (Newton or dynamic relaxation, stepped through the levels; or the
     arc-length path-follower) on `model`; the caller closes it."""
     if scene.solver.method == "arc-length":
@@ -35,7 +36,13 @@ def make_solver(scene: Scene, model, monitor=None):
         return arc_length_solver(scene, model)
     if scene.solver.method == "newton":
         from ..solvers.newton import NewtonSolver
-        return NewtonSolver(model, scene.solver.newton, predictor=scene.solver.predictor)
+        from .memory import choose_linear_solver
+
+        options = scene.solver.newton
+        if options.linear_solver == "auto":  # linear_solver: the caller's resolution of it
+            chosen = linear_solver or choose_linear_solver(scene, model.comm).linear_solver
+            options = dataclasses.replace(options, linear_solver=chosen)
+        return NewtonSolver(model, options, predictor=scene.solver.predictor)
     from ..solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
     return RelaxationStepSolver(model, scene.solver.dynamic_relaxation, monitor=monitor,
                                 predictor=scene.solver.predictor)

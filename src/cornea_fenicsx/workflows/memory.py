@@ -88,10 +88,38 @@ def _float(value) -> float:
 
 def solver_key(method: str, linear_solver: str) -> str:
     """The fit's solver: 'direct' and 'ldlt' are counted as 'lu' (not refitted: LDLᵀ's factor has
-    half LU's entries, docs/performance.md, so for it the estimate is an upper bound)."""
+    half LU's entries, docs/performance.md, so for it the estimate is an upper bound). 'auto'
+    must have been resolved (`choose_linear_solver`)."""
     if method == "dynamic-relaxation":
         return "dynamic-relaxation"
+    if method == "arc-length":  # it factors the tangent (LDLᵀ or LU) whatever Newton's option says
+        return "lu"
     return "lu" if linear_solver in ("direct", "ldlt") else linear_solver
+
+
+@dataclass(frozen=True)
+class SolverChoice:
+    linear_solver: str  # what Newton factors or iterates with ('auto' resolved)
+    why: str
+
+
+def choose_linear_solver(scene, comm=None) -> SolverChoice:
+    """Newton's linear solver for `scene` on this machine: a named one is kept; 'auto' takes the
+    direct solver where its predicted peak fits the memory available (direct was the faster at
+    every size measured where it fits: docs/performance.md), else GMRES + GAMG. Under MPI the
+    machine with the least room decides, on every rank alike."""
+    named = scene.solver.newton.linear_solver
+    if scene.solver.method != "newton" or named != "auto":
+        return SolverChoice(named, "named in the scene")
+    local, ranks = _node_share(comm)
+    direct, _ = scene_estimate(scene, ranks, "lu")
+    need, limit = direct * local / ranks, available_bytes()
+    if comm is not None and comm.size > 1:
+        _, need, limit = max(comm.allgather((need / limit if limit > 0 else math.inf, need, limit)))
+    if need <= limit:
+        return SolverChoice("direct", f"auto: the direct solver's ~{gib_text(need)} GiB fits ({_limit_text(limit)} GiB)")
+    return SolverChoice("gmres-gamg", f"auto: the direct solver would need ~{gib_text(need)} GiB "
+                        f"of {_limit_text(limit)} GiB")
 
 
 def estimate_bytes(size: MeshSize, element: str = "q1", solver: str = "lu", ranks: int = 1) -> float:
@@ -108,11 +136,14 @@ def estimate_grid_bytes(size: MeshSize) -> float:
     return GRID_BASE + _float(size.cells) * GRID_PER_CELL
 
 
-def scene_estimate(scene, ranks: int = 1) -> tuple[float, MeshSize]:
-    """(peak bytes, size) of solving `scene` (its resolved mesh) on `ranks` ranks."""
+def scene_estimate(scene, ranks: int = 1, solver: str | None = None) -> tuple[float, MeshSize]:
+    """(peak bytes, size) of solving `scene` (its resolved mesh) on `ranks` ranks, with the fit's
+    `solver` (default: the scene's; 'auto' counted as the GMRES + GAMG it may fall back to)."""
     mesh, model = scene.resolved_mesh, scene.model
     size = mesh_size(mesh.n_meridian, mesh.n_layers, mesh.symmetry, model.kind, model.element)
-    solver = solver_key(scene.solver.method, scene.solver.newton.linear_solver)
+    if solver is None:
+        named = scene.solver.newton.linear_solver
+        solver = solver_key(scene.solver.method, "gmres-gamg" if named == "auto" else named)
     return estimate_bytes(size, model.element, solver, ranks), size
 
 
@@ -199,13 +230,14 @@ def check_scene_memory(scene, comm=None) -> MemoryCheck:
     memory. Under MPI every rank computes its machine's share of the run, and all ranks
     refuse together (the worst machine decides), so none is left waiting in a collective."""
     local, ranks = _node_share(comm)
-    total, _ = scene_estimate(scene, ranks)
+    chosen = choose_linear_solver(scene, comm).linear_solver  # 'auto': what will run
+    total, _ = scene_estimate(scene, ranks, solver_key(scene.solver.method, chosen))
     need, limit = total * local / ranks, available_bytes()
     if comm is not None and comm.size > 1:
         _, need, limit = max(comm.allgather((need / limit if limit > 0 else math.inf, need, limit)))
     mesh = scene.resolved_mesh
     advice = "use a coarser mesh, a symmetric part"
-    if solver_key(scene.solver.method, scene.solver.newton.linear_solver) == "lu":
+    if solver_key(scene.solver.method, chosen) == "lu":
         advice += ', solver.newton.linear_solver = "gmres-gamg"'
     require_fits(need, limit, f"N_M={mesh.n_meridian}, N_L={mesh.n_layers} ({mesh.symmetry})",
                  advice + " or more nodes")

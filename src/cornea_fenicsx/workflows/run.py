@@ -23,6 +23,7 @@ from ..results.mirror import mirror_vectors, whole_grid
 from ..results.restart import RestartState, load_restart, write_restart
 from .console import InterruptFlag, Interrupted, Progress
 from .factories import build_model, make_solver, versions
+from .memory import choose_linear_solver
 from .path import PathFailure, PathRun
 from .progression import DamageProgression, clinical_snapshot
 from .reference import scene_geometry
@@ -91,8 +92,9 @@ class Job:
         try:
             with self._timed("model_s"):
                 self.model = model = build_model(self.scene, self.comm)
+            self.linear_solver = choose_linear_solver(self.scene, self.comm)
             try:
-                solver = make_solver(self.scene, model)
+                solver = make_solver(self.scene, model, linear_solver=self.linear_solver.linear_solver)
                 try:
                     failure, interrupted = self._solve(model, solver)
                 finally:
@@ -269,6 +271,8 @@ class Job:
                    "steps": self.steps, "wall_s": time.perf_counter() - self.t0}
         if scene.topography.active:
             summary["geometry_fit"] = scene.topography.report()
+        if scene.solver.method == "newton":
+            summary["linear_solver"] = {"chosen": self.linear_solver.linear_solver, "why": self.linear_solver.why}
         if self.progression is not None:
             summary["damage_progression"] = self.progression.report()
         if self.path is not None:

@@ -78,7 +78,8 @@ class SolverParameters:
     max_cutbacks: int = 8
     max_substeps: int = 64
     predictor: bool = True
-    newton: NewtonOptions = field(default_factory=NewtonOptions)
+    # linear_solver "auto": the direct solver where it fits in memory, else GMRES + GAMG (memory.py)
+    newton: NewtonOptions = field(default_factory=lambda: NewtonOptions(linear_solver="auto"))
     dynamic_relaxation: DynamicRelaxationOptions = field(default_factory=DynamicRelaxationOptions)
     arc_length: ArcLengthOptions = field(default_factory=ArcLengthOptions)
 
