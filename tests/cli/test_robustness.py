@@ -75,6 +75,27 @@ def test_sigint_saves_state_and_exits_cleanly(scene, tmp_path):
     assert np.load(out / "solution.npz")["displacement"].shape[0] == len(s["steps"])
 
 
+def test_ctrl_c_in_a_terminal_stops_the_run_not_its_figures(scene, tmp_path):
+    """A terminal sends Ctrl-C's SIGINT to the whole foreground process group: the run stops
+    after its last converged level (exit 130) and still writes every figure of it, drawn by the
+    plot worker, which is in a session of its own."""
+    scene.write_text(SMALL.replace("steps = 6", "steps = 200"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "cornea_fenicsx.cli", "run", str(scene), "-o", str(out), "--quiet"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while not (out / "restart.npz").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert _summary(out)["status"] == "interrupted"
+    for name in ("iop_apex.png", "si_profile.png", "power_tangential_final.png", "pachymetry_reference.png"):
+        assert (out / name).stat().st_size > 0, name
+
+
 def test_impossible_step_exits_3_and_keeps_converged_outputs(scene, tmp_path):
     out = tmp_path / "out"
     # without collagen the crosslinks' force peak (lambda = 1.109) caps the IOP the cornea

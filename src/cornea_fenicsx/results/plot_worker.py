@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import pickle
 import queue
+import signal
 import subprocess
 import sys
 import threading
@@ -46,8 +47,11 @@ class _Worker:
 
     def __init__(self):
         env = {**os.environ, WORKER_ENV: "1"}
+        # its own session: a terminal's Ctrl-C (SIGINT to the whole foreground group) reaches the
+        # run, which stops after its last converged level and still waits for the figures of it;
+        # it must not kill the worker drawing them
         self.process = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                        stderr=subprocess.PIPE, env=env)
+                                        stderr=subprocess.PIPE, env=env, start_new_session=True)
         self.jobs: queue.Queue = queue.Queue()
         self.thread = threading.Thread(target=self._feed, daemon=True)
         self.thread.start()
@@ -80,7 +84,11 @@ class _Worker:
         return lines[0] if lines else f"plot worker exited with status {self.process.returncode}"
 
     def kill(self) -> None:
-        self.process.kill()
+        """Stop the worker and any drawers it forked (its process group)."""
+        try:
+            os.killpg(self.process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
         self.jobs.put(None)
         self.thread.join()
         self.process.wait()
