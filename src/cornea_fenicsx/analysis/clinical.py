@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
 from . import optics, pachymetry
 
 ZONE_MM = 8.0
@@ -25,13 +24,9 @@ def anterior_state(grid, displacement, symmetry, highest_order: int = 10):
     points for, so coarse meshes get a smoother, still overdetermined fit."""
     positions = grid.nodes + (0.0 if displacement is None else displacement)
     points = optics.anterior_points(grid, positions)
-    for order in range(highest_order, 1, -1):
-        try:
-            surface = optics.analyse_anterior(points, order, symmetry=symmetry, kmax_zone_mm=KMAX_ZONE_MM)
-            break
-        except InputError as err:
-            if "points" not in str(err) or order == 2:
-                raise
+    surface = optics.at_highest_order(
+        lambda order: optics.analyse_anterior(points, order, symmetry=symmetry, kmax_zone_mm=KMAX_ZONE_MM),
+        highest_order)
     return surface, pachymetry.thickness_map(grid, positions)
 
 

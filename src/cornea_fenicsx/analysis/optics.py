@@ -76,6 +76,19 @@ def _mirror(x, y, z, symmetry):
     return x, y, z
 
 
+def at_highest_order(fit, highest_order: int = 10):
+    """fit(order) with the highest Zernike order (<= highest_order) the points allow: a coarse
+    mesh gets a smoother, still overdetermined fit. The InputError of too few points (it names
+    them) is raised on at order 2; any other at once."""
+    for order in range(highest_order, 2, -1):
+        try:
+            return fit(order)
+        except InputError as err:
+            if "points" not in str(err):
+                raise
+    return fit(2)
+
+
 def fit_anterior_surface(points_mm, zernike_order: int = 10, symmetry: str = "full") -> FittedSurface:
     """Biconic + Zernike fit of an anterior point cloud, shape (n, 3) in mm; `symmetry`
     ('full' | 'half' | 'quarter', as MeshParameters) mirrors reduced-model data first."""

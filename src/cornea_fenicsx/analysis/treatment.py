@@ -31,12 +31,12 @@ def central_power(grid, positions=None, zone_mm: float = CENTRAL_ZONE_MM, highes
     r = np.hypot(everything[:, 0], everything[:, 1])
     for zone in (zone_mm, zone_mm + 1.0, zone_mm + 2.0, np.inf):  # widened on a coarse mesh only
         pts = everything[r <= 0.5 * zone + 1e-9]
-        for order in range(highest_order, 1, -1):
-            try:
-                return optics.sim_k(optics.fit_anterior_surface(pts, order))
-            except InputError as err:
-                if "points" not in str(err) or (order == 2 and zone == np.inf):
-                    raise
+        try:
+            return optics.sim_k(optics.at_highest_order(lambda order: optics.fit_anterior_surface(pts, order),
+                                                        highest_order))
+        except InputError as err:
+            if "points" not in str(err) or zone == np.inf:
+                raise
     raise AssertionError("unreachable")
 
 
@@ -100,10 +100,5 @@ def fit_anterior(grid, positions, highest_order: int = 10):
     """The anterior surface of a grid (any part) at node positions, fitted with the highest
     Zernike order (<= highest_order) its points allow: where an ablation is cut."""
     pts = optics.anterior_points(grid, positions)
-    for order in range(highest_order, 1, -1):
-        try:
-            return optics.fit_anterior_surface(pts, order, grid.params.symmetry)
-        except InputError as err:
-            if "points" not in str(err) or order == 2:
-                raise
-    raise AssertionError("unreachable")
+    return optics.at_highest_order(lambda order: optics.fit_anterior_surface(pts, order, grid.params.symmetry),
+                                   highest_order)

@@ -128,13 +128,7 @@ class Scene:
     def __post_init__(self):
         check_scene(self)  # topography vs geometry and symmetry (reference.py)
         check_treatments(self)  # zone sizes, the residual bed, symmetry (treatment.py)
-        sym, dmg = self.mesh.symmetry, self.damage
-        if sym in ("half", "quarter") and not dmg.symmetric_about_x0:
-            raise InputError("mesh.symmetry", f"'{sym}' needs damage.centre_x_mm = 0 (the cone "
-                             "must be mirror-symmetric about x = 0); use 'full'")
-        if sym == "quarter" and not dmg.symmetric_about_y0:
-            raise InputError("mesh.symmetry", "'quarter' needs a damage field symmetric about "
-                             "y = 0 (damage.centre_y_mm = 0); use 'half' for a cone on the SI meridian")
+        self.damage.require_part(self.mesh.symmetry, "damage")
         if self.mesh.resolution == "auto":
             if self.model.kind == "coupled":
                 raise InputError("mesh.resolution", "'auto' is for the ecm-only and variance-based models: the "

@@ -26,13 +26,7 @@ def check_treatments(scene) -> None:
         if m.mu1_MPa * cxl.mu1_factor + m.mu2_MPa * cxl.mu2_factor < 0:
             raise InputError("crosslinking.mu2_factor", "would make mu1 + mu2 < 0 in the treated zone "
                              "(an unstable matrix); keep mu1_factor mu1 + mu2_factor mu2 >= 0")
-        sym = scene.mesh.symmetry
-        if sym in ("half", "quarter") and not cxl.symmetric_about_x0:
-            raise InputError("mesh.symmetry", f"'{sym}' needs crosslinking.centre_x_mm = 0 (the treated "
-                             "zone must be mirror-symmetric about x = 0); use 'full' or 'auto'")
-        if sym == "quarter" and not cxl.symmetric_about_y0:
-            raise InputError("mesh.symmetry", "'quarter' needs crosslinking.centre_y_mm = 0; use 'half', "
-                             "'full' or 'auto'")
+        cxl.require_part(scene.mesh.symmetry, "crosslinking")
     if surgery.active:
         if surgery.ablation_zone_mm > diameter:
             raise InputError("surgery.optical_zone_mm", f"the ablation zone (optical zone + 2 x transition "
