@@ -123,17 +123,23 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _add_unload_args(p) -> None:
-    p.add_argument("scene", type=Path, help="scene file (TOML); its geometry is the measured one "
+def _add_measured_scene_args(p, scene_help: str, suffix: str) -> None:
+    """The scene of a measured (loaded) eye, --set, -o DIR (default results/<scene>-<suffix>)
+    and the unloading's tolerance and iterations: `cornea unload` and `cornea treat`."""
+    p.add_argument("scene", type=Path, help=f"scene file (TOML){scene_help}; its geometry is the measured one "
                    "at its last IOP level")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scene value (repeatable)")
     p.add_argument("-o", "--output", type=Path, default=None,
-                   help="output directory (default results/<scene name>-unload)")
+                   help=f"output directory (default results/<scene name>-{suffix})")
     p.add_argument("--tolerance-um", type=float, default=1.0,
-                   help="converged when every anterior and posterior node is this close to the "
+                   help="unloading converged when every anterior and posterior node is this close to the "
                    "measured shape after pressurisation (um, default 1)")
-    p.add_argument("--max-iterations", type=int, default=30, help="reference updates allowed")
+    p.add_argument("--max-iterations", type=int, default=30, help="unloading's reference updates allowed")
+
+
+def _add_unload_args(p) -> None:
+    _add_measured_scene_args(p, "", "unload")
     p.add_argument("--acceleration", default="anderson", help="anderson | aitken | none")
     p.add_argument("--memory", type=int, default=5, help="Anderson memory (residuals kept)")
     p.add_argument("--quiet", action="store_true", help="no per-iteration lines")
@@ -150,16 +156,9 @@ def cmd_unload(args) -> int:
 
 
 def _add_treat_args(p) -> None:
-    p.add_argument("scene", type=Path, help="scene file (TOML) with [crosslinking] and/or [surgery]; its "
-                   "geometry is the measured one at its last IOP level")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scene value (repeatable)")
-    p.add_argument("-o", "--output", type=Path, default=None,
-                   help="output directory (default results/<scene name>-treat)")
+    _add_measured_scene_args(p, " with [crosslinking] and/or [surgery]", "treat")
     p.add_argument("--no-unload", action="store_true",
                    help="the scene's reference is already stress-free (e.g. cornea unload's unloaded-scene.toml)")
-    p.add_argument("--tolerance-um", type=float, default=1.0, help="unload tolerance (um, default 1)")
-    p.add_argument("--max-iterations", type=int, default=30, help="unload reference updates allowed")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
