@@ -114,12 +114,19 @@ class FictitiousMass:
         self.scale = 1.0
         self.scale_floor = 0.0  # a lower bound of the Lanczos scale learnt from instabilities
         self.ready = False
+        self._ritz_min = math.nan  # the lowest Ritz value of M₀⁻¹K at the last Lanczos estimate
 
     @property
     def stability_bound(self) -> float:
         """The bound on ω²Δt² that the mass guarantees: 4/safety for the tangent-based masses;
         a caller's CFL mass guarantees nothing, so there only the stability limit 4 itself."""
         return 4.0 / self.options.safety if self.options.mass in ("gershgorin", "block") else 4.0
+
+    @property
+    def lowest_frequency(self) -> float:
+        """ω₀ = √λ_min(M⁻¹K) from the lowest Ritz value of the last Lanczos estimate (an
+        estimate from above); nan without one."""
+        return math.sqrt(self._ritz_min / self.scale)
 
     def fit(self, u: PETSc.Vec) -> bool:
         """Make the mass's vectors match u's layout; False if they had to be (re)created (then
@@ -146,16 +153,17 @@ class FictitiousMass:
         else:
             self.block[0].mult(x, out)
 
-    def kinetic_energy(self, x: PETSc.Vec, work: PETSc.Vec) -> float:
-        """½ xᵀM x (work is overwritten with M x)."""
-        self.apply(x, work)
-        return 0.5 * x.dot(work)
+    def momentum(self, v: PETSc.Vec, p: PETSc.Vec) -> bool:
+        """p = M v (after a new mass, the solver's momentum); True: it could be formed."""
+        self.apply(v, p)
+        return True
 
     # -- assembly --------------------------------------------------------------------------
     def assemble(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """The mass at u; r = residual at u (the start of the Lanczos estimate). Until it has
         succeeded the mass is not ``ready`` (a NonFiniteTangent leaves it half-built)."""
         self.ready = False
+        self._ritz_min = math.nan
         o = self.options
         lanczos = o.mass_scale == "lanczos" and o.mass != "cfl"
         self._assemble_rigorous(u, bound=not lanczos)
@@ -163,6 +171,10 @@ class FictitiousMass:
         if lanczos:
             self._scale_by_lanczos(u, r)
         self.ready = True
+
+    def stiffen(self, omega_dt_sq: float) -> None:
+        """Rule (a) fired: these masses are rebuilt from the tangent instead (None)."""
+        return None
 
     def raise_scale_floor(self, omega_dt_sq: float) -> None:
         """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
@@ -228,7 +240,9 @@ class FictitiousMass:
                 q.scale(1.0 / beta)
             n = len(alphas)
             T = np.diag(alphas) + np.diag(betas[: n - 1], 1) + np.diag(betas[: n - 1], -1)
-            lam = float(np.linalg.eigvalsh(T)[-1])
+            ritz = np.linalg.eigvalsh(T)
+            lam = float(ritz[-1])
+            self._ritz_min = float(ritz[0]) if ritz[0] > 0 else math.nan
             return lam if math.isfinite(lam) else None
         finally:
             for x in (q, q_prev, z, y, mz):

@@ -9,8 +9,8 @@ from typing import Optional
 from ...errors import InputError
 from ...validation import require, require_bool, require_choice, require_integer, require_number
 
-_MASS = ("gershgorin", "block", "cfl")
-_DAMPING = ("rayleigh", "kinetic")
+_MASS = ("gershgorin", "block", "cfl", "multigrid")
+_DAMPING = ("rayleigh", "kinetic", "spectral")
 _MASS_SCALE = ("bound", "lanczos")
 
 
@@ -28,8 +28,12 @@ class DynamicRelaxationOptions:
                        not both 0.
     max_iterations     iteration limit (one residual evaluation per iteration), ≥ 1.
     mass               "gershgorin" (from the tangent) | "block" (block-diagonal, from the
-                       tangent and the caller's blocks) | "cfl" (caller's lumped mass).
-    damping            "rayleigh" (c = 2ω₀) | "kinetic" (velocity reset at kinetic-energy peaks).
+                       tangent and the caller's blocks) | "cfl" (caller's lumped mass) |
+                       "multigrid" (M⁻¹ a GAMG V-cycle of the tangent: multigrid_mass.py).
+    damping            "rayleigh" (c = 2ω₀, ω₀ from the Rayleigh quotient of the last step) |
+                       "kinetic" (velocity reset at kinetic-energy peaks) | "spectral"
+                       (c = 2ω₀, ω₀² the lowest Ritz value of the mass's Lanczos estimate:
+                       needs mass_scale = "lanczos").
     mass_refresh       "never" | "on-growth" | "every:N" (N ≥ 1) — see module docstring.
     safety             ≥ 1: Gershgorin mass factor; the bound λ_max Δt² ≤ 4/safety leaves a
                        (1 − 1/safety) stability margin for stiffening between refreshes.
@@ -47,7 +51,8 @@ class DynamicRelaxationOptions:
     mass_scale         "bound" | "lanczos": for "gershgorin" and "block", keep the rigorous
                        mass (λ_maxΔt² ≤ 4/safety by a norm bound) or scale it down by one
                        factor c ≤ 1 so that the Lanczos estimate of λ_max(M⁻¹K) sits at the
-                       same 4/(safety Δt²) — see the module docstring.
+                       same 4/(safety Δt²) — see the module docstring. For "multigrid" the
+                       bound is the V-cycle's λ_max ≤ 1, "lanczos" estimates it by CG.
     lanczos_steps      Lanczos steps of that estimate (one tangent product each), ≥ 2.
     mass_per_solve     true: compute the mass afresh at the start of every solve (the load
                        changed the stiffness); false: start a solve with the previous solve's
@@ -92,6 +97,9 @@ class DynamicRelaxationOptions:
         if self.mass_scale == "lanczos" and self.mass == "cfl":
             raise InputError("mass_scale", '"lanczos" scales the tangent-based masses: '
                              'mass = "gershgorin" or "block"')
+        if self.damping == "spectral" and self.mass_scale != "lanczos":
+            raise InputError("damping", '"spectral" takes its frequency from the Lanczos '
+                             'estimate of the mass: mass_scale = "lanczos"')
         require_integer(self.lanczos_steps, "lanczos_steps", "an integer >= 2", 2)
         require_bool(self.mass_per_solve, "mass_per_solve")
 

@@ -20,9 +20,15 @@ The solver is generic: it knows only two callbacks,
 
 Fictitious mass
 ---------------
-``options.mass`` ("gershgorin" | "block" | "cfl") and ``options.mass_scale`` ("bound" |
-"lanczos") choose M; the rules, and why each keeps the scheme stable, are in `mass.py`
-(:class:`FictitiousMass`, which owns M and M⁻¹).
+``options.mass`` ("gershgorin" | "block" | "cfl" | "multigrid") and ``options.mass_scale``
+("bound" | "lanczos") choose M; the rules, and why each keeps the scheme stable, are in
+`mass.py` (:class:`FictitiousMass`, which owns M and M⁻¹) and, for the preconditioner as the
+mass, `multigrid_mass.py` (:class:`MultigridMass`: M⁻¹ is a V-cycle, M itself is never formed).
+
+Momentum. The solver carries p = M v beside v, updated by the same recurrence with R in
+place of M⁻¹R (p^{n+½} = [(2 − cΔt) p^{n−½} + 2Δt R^n] / (2 + cΔt)), so kinetic energies are
+½ vᵀp and no product with M is needed. After a new mass p is re-formed as M v, or, where M
+cannot be formed (the V-cycle mass), the integration restarts from rest.
 
 The mass is (re)computed at the start of every ``solve`` (the stiffness changes between load
 steps; ``mass_per_solve = false`` keeps the previous solve's mass instead and relies on the
@@ -47,6 +53,11 @@ Damping (``options.damping``)
     re-estimated every iteration; cΔt is clipped to ``damping_limit`` (< 2, so the
     velocity-decay factor (2 − cΔt)/(2 + cΔt) stays positive). As the fast modes die out Δu
     becomes the lowest mode and ω₀ tends to the first eigenfrequency of M⁻¹K.
+``"spectral"``  the same c = 2ω₀, but ω₀² the lowest Ritz value of the Lanczos estimate
+    that scaled the mass (``mass_scale = "lanczos"``), fixed until the next mass. Where
+    κ(M⁻¹K) is small (the V-cycle mass: ~20) the fast and slow modes die out at similar
+    rates, Δu never becomes the lowest mode and the Rayleigh quotient sees the top of the
+    spectrum (ω₀Δt ≈ 1.8 on the cornea): it then over-damps the slow modes, and this does not.
 ``"kinetic"``  no viscous damping (c = 0); the kinetic energy ½ vᵀMv of every half-step
     velocity is tracked and when it decreases (a peak was passed at the previous sample) the
     displacement is moved back to the peak, u ← u^n − ½Δt v^{n−½} (Barnes' correction
@@ -76,6 +87,7 @@ from petsc4py import PETSc
 
 from ...errors import InputError
 from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
+from .multigrid_mass import MultigridMass
 from .options import DynamicRelaxationOptions
 
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
@@ -126,6 +138,7 @@ class _SolveState:
     interval: Optional[int]  # mass_refresh="every:N": N
     on_growth: bool          # mass_refresh="on-growth"
     kinetic: bool            # damping="kinetic"
+    spectral: bool           # damping="spectral"
     bound: float             # rule (a): refresh when ω₀²Δt² exceeds it
     rate_window: int         # iterations between two rate tests ("converging too slowly")
     # work vectors
@@ -135,6 +148,8 @@ class _SolveState:
     acc: PETSc.Vec = field(init=False)      # M⁻¹R = −M⁻¹ r
     v: PETSc.Vec = field(init=False)        # v^{n−½}
     v_new: PETSc.Vec = field(init=False)    # v^{n+½} (kinetic damping)
+    p: PETSc.Vec = field(init=False)        # the momentum M v^{n−½}
+    p_new: PETSc.Vec = field(init=False)    # M v^{n+½} (kinetic damping)
     work: PETSc.Vec = field(init=False)
     # the iterate
     it: int = 0
@@ -158,12 +173,17 @@ class _SolveState:
 
     def __post_init__(self):
         self.u_entry = self.u.copy()
-        self.r, self.r_prev, self.acc, self.v, self.v_new, self.work = (
-            self.u.duplicate() for _ in range(6))
+        self.r, self.r_prev, self.acc, self.v, self.v_new, self.p, self.p_new, self.work = (
+            self.u.duplicate() for _ in range(8))
 
     def destroy(self) -> None:
-        for x in (self.u_entry, self.r, self.r_prev, self.acc, self.v, self.v_new, self.work):
+        for x in (self.u_entry, self.r, self.r_prev, self.acc, self.v, self.v_new, self.p,
+                  self.p_new, self.work):
             x.destroy()
+
+    def set_kinetic_energy(self) -> None:
+        """ke = ½ vᵀM v = ½ vᵀp."""
+        self.ke = 0.5 * self.v.dot(self.p)
 
 
 class DynamicRelaxation:
@@ -179,6 +199,7 @@ class DynamicRelaxation:
     tangent_matrix   the caller's (preallocated AIJ/BAIJ) Mat that ``tangent`` fills.
     mass_blocks      for mass="block": integer array, the global block id (≥ 0) of every local
                      (owned) dof; dofs with one id form one block, on whatever ranks they are.
+    near_nullspace   for mass="multigrid": the rigid-body modes (a PETSc NullSpace) for GAMG.
     """
 
     def __init__(self, residual: ResidualFn, tangent: Optional[TangentFn],
@@ -186,10 +207,16 @@ class DynamicRelaxation:
                  cfl_mass: Union[PETSc.Vec, MassFn, None] = None,
                  monitor: Optional[MonitorFn] = None,
                  tangent_matrix: Optional[PETSc.Mat] = None,
-                 mass_blocks: Optional[np.ndarray] = None):
+                 mass_blocks: Optional[np.ndarray] = None,
+                 near_nullspace: Optional[PETSc.NullSpace] = None):
         if not isinstance(options, DynamicRelaxationOptions):
             raise InputError("options", "a DynamicRelaxationOptions")
-        self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
+        if options.mass == "multigrid":
+            if tangent is None or tangent_matrix is None:
+                raise InputError("tangent", 'mass="multigrid" needs tangent and tangent_matrix')
+            self._mass = MultigridMass(options, tangent, tangent_matrix, near_nullspace)
+        else:
+            self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm
         self.cfl_mass, self.monitor, self.K = cfl_mass, monitor, tangent_matrix
 
@@ -199,7 +226,7 @@ class DynamicRelaxation:
         return self._mass.diag
 
     @property
-    def fictitious_mass(self) -> FictitiousMass:
+    def fictitious_mass(self) -> Union[FictitiousMass, MultigridMass]:
         """The mass object (its `block`: (M, M⁻¹) for mass="block"; `blocks`: its BlockLayout)."""
         return self._mass
 
@@ -232,7 +259,7 @@ class DynamicRelaxation:
         return _SolveState(
             u=u, dt=o.time_step, tol=max(o.rtol * float(force_norm), o.atol),
             interval=o.refresh_interval, on_growth=o.mass_refresh == "on-growth",
-            kinetic=o.damping == "kinetic", bound=self._mass.stability_bound,
+            kinetic=o.damping == "kinetic", spectral=o.damping == "spectral", bound=self._mass.stability_bound,
             rate_window=max(1000, o.stagnation_iterations // 5))
 
     def _relax(self, s: _SolveState, reuse: bool) -> str:
@@ -306,21 +333,19 @@ class DynamicRelaxation:
         """v^{n+½}, then u^{n+1} = u^n + Δt v^{n+½}, its residual and the refresh rules — unless
         a kinetic reset moved u back to the energy peak instead (itself an iteration)."""
         self._acceleration(s)
+        if not s.restart:
+            self._rayleigh_quotient(s)  # rule (a) may need a new mass, and so a restart
         if s.restart:
             self._start_from_rest(s)
+        elif s.kinetic:
+            if self._kinetic_step(s):
+                return
         else:
-            self._rayleigh_quotient(s)
-            if s.kinetic:
-                if self._kinetic_step(s):
-                    return
-            else:
-                self._damped_step(s)
+            self._damped_step(s)
         s.u.axpy(s.dt, s.v)
         self._evaluate(s, s.ke)
         if self._refresh_due(s):
             self._reassemble_mass(s)
-            # KE of v^{n−½} in the new mass: the next Rayleigh quotient's denominator
-            s.ke = self._mass.kinetic_energy(s.v, s.work)
 
     def _acceleration(self, s: _SolveState) -> None:
         """acc = M⁻¹R = −M⁻¹ r."""
@@ -331,7 +356,9 @@ class DynamicRelaxation:
         """v^{½} = (Δt/2) M⁻¹R: a start from rest at the current u."""
         s.v.set(0.0)
         s.v.axpy(0.5 * s.dt, s.acc)
-        s.ke = self._mass.kinetic_energy(s.v, s.work)
+        s.p.set(0.0)
+        s.p.axpy(-0.5 * s.dt, s.r)  # R = −r
+        s.set_kinetic_energy()
         s.ke_hist.append(s.ke)
         s.restart = False
 
@@ -349,23 +376,35 @@ class DynamicRelaxation:
         if s.on_growth and (s.omega * dt) ** 2 > s.bound:
             # the mass no longer bounds the stiffness along Δu: ω²·c is a lower bound of
             # λ_max(M_rigorous⁻¹K), keep the next scale above it; this step needs the new M
+            factor = self._mass.stiffen((s.omega * dt) ** 2)
+            if factor is not None:  # the same mass, heavier: the momentum scales with it
+                s.p.scale(factor)
+                s.ke *= factor
+                s.acc.scale(1.0 / factor)
+                return
             self._mass.raise_scale_floor((s.omega * dt) ** 2)
             self._reassemble_mass(s)
             self._acceleration(s)
 
     def _damped_step(self, s: _SolveState) -> None:
-        """v^{n+½} with Rayleigh damping c = 2ω₀ (none before the first estimate)."""
-        cdt = 2.0 * s.omega * s.dt if math.isfinite(s.omega) else 0.0
+        """v^{n+½} with damping c = 2ω₀, ω₀ the Rayleigh quotient's (none before the first
+        estimate) or, for damping="spectral", the mass's Lanczos estimate."""
+        omega = self._mass.lowest_frequency if s.spectral else math.nan
+        omega = omega if math.isfinite(omega) else s.omega  # no Ritz value: the Rayleigh ω₀
+        cdt = 2.0 * omega * s.dt if math.isfinite(omega) else 0.0
         cdt = min(cdt, self.options.damping_limit)
-        s.v.axpby(2.0 * s.dt / (2.0 + cdt), (2.0 - cdt) / (2.0 + cdt), s.acc)
-        s.ke = self._mass.kinetic_energy(s.v, s.work)
+        b, a = 2.0 * s.dt / (2.0 + cdt), (2.0 - cdt) / (2.0 + cdt)
+        s.v.axpby(b, a, s.acc)
+        s.p.axpby(-b, a, s.r)
+        s.set_kinetic_energy()
         s.ke_hist.append(s.ke)
 
     def _kinetic_step(self, s: _SolveState) -> bool:
         """Undamped v^{n+½}. If its kinetic energy fell, the peak was at t^{n−½}: move u back
         there, u_peak = u^n − ½Δt v^{n−½}, evaluate it and restart from rest; True then."""
         s.v_new.waxpy(s.dt, s.acc, s.v)
-        ke_new = self._mass.kinetic_energy(s.v_new, s.work)
+        s.p_new.waxpy(-s.dt, s.r, s.p)
+        ke_new = 0.5 * s.v_new.dot(s.p_new)
         s.ke_hist.append(ke_new)
         if ke_new < s.ke:
             s.u.axpy(-0.5 * s.dt, s.v)
@@ -374,6 +413,7 @@ class DynamicRelaxation:
             self._evaluate(s, 0.0)
             return True
         s.v, s.v_new = s.v_new, s.v
+        s.p, s.p_new = s.p_new, s.p
         s.ke = ke_new
         return False
 
@@ -401,6 +441,10 @@ class DynamicRelaxation:
         self._mass.assemble(s.u, s.r)
         s.assemblies += 1
         s.r_ref = s.rnorm
+        if s.restart or not self._mass.momentum(s.v, s.p):
+            s.restart = True  # no momentum in the new mass: go on from rest
+        else:
+            s.set_kinetic_energy()  # of v^{n−½} in the new mass: the next Rayleigh denominator
 
 
 def _iterations_needed(before: float, now: float, window: int, tol: float) -> float:

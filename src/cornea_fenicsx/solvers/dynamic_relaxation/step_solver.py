@@ -30,10 +30,13 @@ class RelaxationStepSolver:
         self.predictor = LinearPredictor(model, predictor)
         self._cfl = cfl_mass_vector(model, options.time_step, options.cfl_rule) if options.mass == "cfl" else None
         self._tangent = model.create_matrix() if options.mass != "cfl" else None
+        self._nullspace, self._nullspace_storage = (
+            model.rigid_body_modes() if options.mass == "multigrid" else (None, None))
         self.dr = DynamicRelaxation(
             residual=model.residual, tangent=model.jacobian, options=options,
             comm=model.comm, cfl_mass=self._cfl, monitor=monitor, tangent_matrix=self._tangent,
-            mass_blocks=model.column_blocks() if options.mass == "block" else None)
+            mass_blocks=model.column_blocks() if options.mass == "block" else None,
+            near_nullspace=self._nullspace)
         self.x = model.create_vector()
         self.entry = model.create_vector()
 
@@ -61,10 +64,11 @@ class RelaxationStepSolver:
     def close(self) -> None:
         self.predictor.close()
         self.dr.close()
-        for obj in (self._cfl, self._tangent, self.x, self.entry):
+        for obj in (self._cfl, self._tangent, self.x, self.entry, self._nullspace):
             if obj is not None:
                 obj.destroy()
-        self._cfl = self._tangent = self.x = self.entry = None
+        self._cfl = self._tangent = self.x = self.entry = self._nullspace = None
+        self._nullspace_storage = None
 
     def __enter__(self):
         return self

@@ -1,0 +1,190 @@
+"""A preconditioner as the fictitious mass of dynamic relaxation: ``mass = "multigrid"``.
+
+The iteration count of DR is set by the condition number of M⁻¹K (`solver.py`): the slowest
+mode decays like e^{−ω₀t} with ω₀Δt ≈ 2/√(safety κ). A diagonal or column-block mass leaves κ
+growing with the mesh (the stiffest mode follows the smallest element, the softest does not).
+Here M⁻¹ is one algebraic-multigrid V-cycle of the tangent, M⁻¹ = c⁻¹ B with B the V-cycle
+(PETSc GAMG, rigid-body near-nullspace, symmetric SOR smoothing, exact coarse solve): a
+symmetric positive definite approximation of K⁻¹ whose quality does not depend on the mesh
+size, so neither do κ(M⁻¹K) nor the iteration count.
+
+* **What stays DR.** The state is updated explicitly on PETSc vectors and the residual is
+  evaluated matrix-free, as for every mass. Only the V-cycle holds an assembled matrix (the
+  tangent at the mass's state): there is no factorisation, no Krylov basis and no line search.
+* **No M, only M⁻¹.** The V-cycle gives M⁻¹ r, never M x. So the solver tracks the momentum
+  p = M v by the same recurrence as the velocity; kinetic energies are ½ vᵀp. After a refresh
+  within a solve the new M's momentum is unknown and the integration restarts from rest
+  (``momentum`` returns False).
+* **Scale.** A symmetric V-cycle with a convergent smoother satisfies 0 < λ(BK) ≤ 1 (the
+  two-grid theory), so ``mass_scale = "bound"`` takes θ = 1 and M = safety·(Δt²/4)·B⁻¹.
+  ``"lanczos"`` estimates θ ≈ λ_max(BK) by ``lanczos_steps`` steps of preconditioned CG (the
+  Lanczos process of BK, in PETSc), from the sign pattern of the residual. On the cornea both
+  give θ = 0.9999; the on-growth rule (a) of `solver.py` covers the state moving away from the
+  tangent the V-cycle was built on, and a refresh re-uses GAMG's interpolation pattern.
+* **Partitions.** GAMG's aggregates depend on the partition, so under MPI M differs from the
+  serial M: the converged answers agree to the tolerance, not the iterates to round-off.
+
+Options live under the object's own PETSc prefix, set only while PETSc reads them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from .. import petsc_options
+from .mass import NonFiniteTangent
+from .options import DynamicRelaxationOptions
+
+# The V-cycle. SOR (PETSc's local symmetric sweep) inside the default Chebyshev level solver:
+# a symmetric smoother, and on the cornea 8x fewer DR iterations than GAMG's default Jacobi
+# (κ(BK) 16 against 125 at 17k dofs; docs/dynamic-relaxation.md).
+V_CYCLE_OPTIONS = {
+    "ksp_type": "cg",
+    "pc_type": "gamg",
+    "mg_levels_pc_type": "sor",
+    "pc_gamg_reuse_interpolation": True,
+}
+
+
+MAX_STIFFENINGS = 3  # heavier masses (rule (a)) before a new V-cycle
+
+
+class MultigridMass:
+    """M⁻¹ = one GAMG V-cycle of the tangent, scaled (module docstring). The interface of
+    `mass.FictitiousMass` that the solver uses, with ``apply`` replaced by ``momentum``.
+
+    tangent(u, K)   fills the caller's ``tangent_matrix`` K at u.
+    near_nullspace  the rigid-body modes (a PETSc NullSpace), or None.
+    It owns its KSP (and so the V-cycle); ``close()`` destroys it.
+    """
+
+
+    def __init__(self, options: DynamicRelaxationOptions, tangent, tangent_matrix: PETSc.Mat,
+                 near_nullspace: Optional[PETSc.NullSpace] = None):
+        self.options, self.tangent, self.K = options, tangent, tangent_matrix
+        self.near_nullspace = near_nullspace
+        self.prefix = petsc_options.unique_prefix("dr_multigrid")
+        self._ksp: Optional[PETSc.KSP] = None
+        self.diag = None  # no diagonal to show: M is not formed
+        self.scale = 1.0  # c in M = c B⁻¹
+        self.scale_floor = 0.0
+        self.ready = False
+        self._vectors = None  # the layout the mass was made for
+        self._ritz_min = math.nan  # the lowest Ritz value of BK at the last Lanczos estimate
+        self._stiffenings = 0  # `stiffen` calls since the last V-cycle
+
+    @property
+    def stability_bound(self) -> float:
+        return 4.0 / self.options.safety
+
+    @property
+    def lowest_frequency(self) -> float:
+        """ω₀ = √λ_min(M⁻¹K) from the lowest Ritz value of the last Lanczos estimate (an
+        estimate from above); nan without one."""
+        return math.sqrt(self._ritz_min / self.scale)
+
+    def fit(self, u: PETSc.Vec) -> bool:
+        """False when the layout changed (then there is no mass to reuse)."""
+        same = self._vectors == u.getSizes()
+        self._vectors = u.getSizes()
+        return same and self._ksp is not None
+
+    def apply_inverse(self, r: PETSc.Vec, out: PETSc.Vec) -> None:
+        """out = M⁻¹ r = B r / c."""
+        self._ksp.getPC().apply(r, out)
+        out.scale(1.0 / self.scale)
+
+    def momentum(self, v: PETSc.Vec, p: PETSc.Vec) -> bool:
+        """p = M v cannot be formed: False (the solver restarts from rest)."""
+        return False
+
+    def stiffen(self, omega_dt_sq: float) -> Optional[float]:
+        """Rule (a) saw ω²Δt² = omega_dt_sq > 4/safety: make M heavier by the factor that puts
+        that mode back at the bound, without a new V-cycle (the tangent stiffens as the
+        collagen engages; a set-up costs ~10 V-cycles and a Lanczos estimate). Only
+        ``MAX_STIFFENINGS`` times per V-cycle, then None: the caller builds a new one."""
+        if self._stiffenings >= MAX_STIFFENINGS:
+            return None
+        self._stiffenings += 1
+        factor = omega_dt_sq * self.options.safety / 4.0
+        self.scale *= factor
+        return factor
+
+    def raise_scale_floor(self, omega_dt_sq: float) -> None:
+        """Rule (a) saw ω²Δt² = omega_dt_sq with the current scale: keep the next scale at or
+        above the c that puts that mode at the bound (without it, rule (a) fires again at
+        once: 22 V-cycles instead of 17 on the 17k-dof ramp to 15 mmHg)."""
+        self.scale_floor = max(self.scale_floor, self.scale * omega_dt_sq * self.options.safety / 4.0)
+
+    def assemble(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
+        """The V-cycle of the tangent at u, and its scale (r: the residual at u, the start of
+        the Lanczos estimate)."""
+        self.ready = False
+        self._ritz_min = math.nan
+        self._stiffenings = 0
+        self._assemble_tangent(u)
+        ksp = self._ksp if self._ksp is not None else self._create_ksp()
+        ksp.setOperators(self.K)
+        with petsc_options.scoped(self.prefix, V_CYCLE_OPTIONS):
+            ksp.setUp()  # GAMG reads its level options here
+        o = self.options
+        theta = self._lanczos_lambda_max(r) if o.mass_scale == "lanczos" else None
+        theta = 1.0 if theta is None else theta
+        self.scale = max(o.safety * o.time_step**2 / 4.0 * theta, self.scale_floor)
+        self.ready = True
+
+    def _assemble_tangent(self, u: PETSc.Vec) -> None:
+        K = self.K
+        K.zeroEntries()
+        self.tangent(u, K)
+        K.assemble()
+        _, _, av = K.getValuesCSR()
+        if K.getComm().tompi4py().allreduce(not bool(np.isfinite(av).all()), op=MPI.LOR):
+            raise NonFiniteTangent("tangent is not finite")
+        if self.near_nullspace is not None:
+            K.setNearNullSpace(self.near_nullspace)
+
+    def _create_ksp(self) -> PETSc.KSP:
+        ksp = PETSc.KSP().create(self.K.getComm())
+        ksp.setOptionsPrefix(self.prefix)
+        with petsc_options.scoped(self.prefix, V_CYCLE_OPTIONS):
+            ksp.setFromOptions()
+        # the Lanczos estimate: CG run to lanczos_steps (no norm, so no convergence test)
+        ksp.setComputeSingularValues(True)
+        ksp.setTolerances(rtol=1e-30, atol=0.0, max_it=self.options.lanczos_steps)
+        ksp.setNormType(PETSc.KSP.NormType.NONE)
+        self._ksp = ksp
+        return ksp
+
+    def _lanczos_lambda_max(self, r: PETSc.Vec) -> Optional[float]:
+        """λ_max(BK) from ``lanczos_steps`` steps of CG preconditioned by the V-cycle (PETSc's
+        Lanczos estimate from the CG coefficients), right-hand side the residual's sign
+        pattern; None when there is nothing to estimate (r = 0)."""
+        ksp = self._ksp
+        b, x = r.duplicate(), r.duplicate()
+        try:
+            b.setArray(np.sign(r.getArray(readonly=True)))
+            if b.norm() == 0.0:
+                return None
+            x.set(0.0)
+            with petsc_options.scoped(self.prefix, V_CYCLE_OPTIONS):
+                ksp.solve(b, x)
+            emax, emin = ksp.computeExtremeSingularValues()
+            self._ritz_min = float(emin) if math.isfinite(emin) and emin > 0 else math.nan
+            return float(emax) if math.isfinite(emax) and emax > 0 else None
+        finally:
+            b.destroy()
+            x.destroy()
+
+    def close(self) -> None:
+        if self._ksp is not None:
+            self._ksp.destroy()
+        self._ksp = None
+        self.ready = False
+
