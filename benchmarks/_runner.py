@@ -239,3 +239,20 @@ def print_bugs(rows: list[dict], name) -> None:
         if r["status"] in ("timeout", "crash", "bad-input"):
             print(f"\nBUG? {name(r)}: {r['status']} (exit {r['exit']}) after {r['wall_s']:.0f} s: "
                   f"{r['failure'] or r.get('stderr_tail', '')}\n  reproduce: {r['command']}")
+
+
+def merge_csv(path: Path, rows: list[dict], fields: list[str], key) -> list[dict]:
+    """The CSV's existing rows with those of the cases just run (same `key(row)`) replaced and
+    the new ones appended, so re-running some cases keeps the others; written atomically."""
+    import csv
+
+    old = list(csv.DictReader(path.open())) if path.exists() else []
+    new = {key(r): r for r in rows}
+    merged = [new.pop(key(r), r) for r in old] + list(new.values())
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerows(merged)
+    tmp.replace(path)
+    return merged

@@ -12,13 +12,12 @@ so `--only speedup` does not erase the 1M-dof row).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runner import ROOT, progress, run_cornea, warm_meshes  # noqa: E402
+from _runner import ROOT, merge_csv, progress, run_cornea, warm_meshes  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "out"
 SCENE = ROOT / "demos" / "healthy-inflation.toml"
@@ -34,20 +33,6 @@ def run_case(name, n_m, n_l, symmetry, solver, ranks, timeout_s):
             "ranks": ranks, "dofs": r["dofs"], "status": r["status"], "wall_s": round(r["wall_s"], 2),
             "solve_wall_s": round(r["ramp_s"], 2), "peak_rss_GiB_per_process": round(r["peak_rss_max_rank_mb"] / 1024, 3),
             "newton_iterations": r["iterations"], "apex_mm": r["apex_mm"]}
-
-
-def merge_csv(path: Path, rows: list[dict]) -> list[dict]:
-    """Existing rows, with the cases just run replaced; written atomically."""
-    old = list(csv.DictReader(path.open())) if path.exists() else []
-    new = {r["case"]: r for r in rows}
-    merged = [new.pop(r["case"], r) for r in old] + list(new.values())
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(merged)
-    tmp.replace(path)
-    return merged
 
 
 def report_speedup(rows: list[dict]) -> None:
@@ -80,7 +65,7 @@ def main(argv=None):
         progress(f"scale: {case}")
         rows.append(run_case(*case, timeout_s=6 * 3600))
         print(json.dumps(rows[-1]), flush=True)
-        merged = merge_csv(OUT / "scale.csv", rows)
+        merged = merge_csv(OUT / "scale.csv", rows, FIELDS, key=lambda r: r["case"])
     report_speedup(merged)
 
 

@@ -96,6 +96,25 @@ def test_dr_matches_newton_on_healthy_inflation(newton_healthy, mass):
     assert [e["predicted"] for r in records for e in r.extra] == [False] + [True] * (len(LEVELS) - 1)
 
 
+MULTIGRID = {"mass": "multigrid", "mass_scale": "lanczos", "damping": "spectral"}
+
+
+@pytest.mark.serial
+def test_multigrid_mass_matches_newton_with_few_iterations(newton_healthy):
+    """The V-cycle mass: every level agrees with Newton as the other masses do. Its M⁻¹K has
+    κ ≈ 20 (the column blocks': 675), so a level takes ≤ 250 iterations where the block mass
+    takes 240–430 and Gershgorin's ~1,500.
+    Serial only, because on 2 ranks GAMG aggregates differently and the first step from the
+    unloaded state overshoots and inverts elements at every cut-back: a known gap, described
+    in docs/dynamic-relaxation.md ("The first step from the unloaded state")."""
+    model = CorneaModel(_mesh(26))
+    apex, fields, records = _ramp(model, _dr(model, **MULTIGRID), LEVELS)
+    _assert_agrees(apex, fields, newton_healthy)
+    iterations = [r.iterations for r in records]
+    assert max(iterations) <= 250, iterations
+    assert all(0 < e["mass_scale"] < 1 for r in records for e in r.extra)
+
+
 @pytest.mark.serial
 def test_kinetic_damping_on_healthy_inflation(newton_healthy):
     model = CorneaModel(_mesh(26))

@@ -487,3 +487,48 @@ def test_hopelessly_slow_solve_fails_early_and_restores_u():
     assert res.iterations == 1000 and u.norm() == 0.0
     generous = chain.solver(DynamicRelaxationOptions(max_iterations=100000)).solve(u, chain.F.norm())
     assert generous.converged and generous.iterations > 5000  # the prediction was right
+
+
+def test_multigrid_mass_solves_the_chain_with_mesh_independent_iterations():
+    """mass="multigrid" (a GAMG V-cycle as M⁻¹): the linear chain's solution K⁻¹F, and an
+    iteration count that does not grow with n, where the Gershgorin mass's grows like n
+    (κ(M⁻¹K) ~ n² for the chain: its lowest mode ω₁ ~ 1/n)."""
+    comm = PETSc.COMM_WORLD
+    counts = {}
+    for n in (50, 400):
+        chain = fixed_fixed_chain(comm, n=n)
+        for name, opts in (("multigrid", DynamicRelaxationOptions(
+                rtol=1e-10, mass="multigrid", mass_scale="lanczos", damping="spectral")),
+                           ("gershgorin", DynamicRelaxationOptions(rtol=1e-10))):
+            dr = chain.solver(opts)
+            u = chain.vec()
+            res = dr.solve(u, chain.F.norm())
+            assert res.converged, (name, n, res.reason)
+            u_ref = np.linalg.solve(chain.dense_tangent(np.zeros(n)), chain.load)
+            assert np.linalg.norm(gather(u) - u_ref) < 1e-8 * np.linalg.norm(u_ref)
+            counts[name, n] = res.iterations
+            dr.close()
+    assert counts["multigrid", 400] <= 1.5 * counts["multigrid", 50], counts
+    assert counts["gershgorin", 400] >= 5 * counts["gershgorin", 50], counts
+    assert counts["multigrid", 400] * 20 < counts["gershgorin", 400], counts
+
+
+def test_multigrid_mass_scale_and_damping_options():
+    """The V-cycle's λ_max(BK) ≤ 1 is the "bound" scale; "spectral" damping needs the Lanczos
+    estimate; a multigrid mass needs the tangent."""
+    o = DynamicRelaxationOptions(mass="multigrid")
+    assert o.mass_scale == "bound"
+    with pytest.raises(InputError) as e:
+        DynamicRelaxationOptions(mass="multigrid", damping="spectral")
+    assert e.value.field == "damping" and "lanczos" in str(e.value)
+    with pytest.raises(InputError) as e:
+        DynamicRelaxation(lambda u, r: None, None, o, PETSc.COMM_WORLD)
+    assert e.value.field == "tangent"
+    chain = fixed_fixed_chain(PETSc.COMM_WORLD, n=30)
+    dr = chain.solver(DynamicRelaxationOptions(mass="multigrid", mass_scale="lanczos"))
+    u = chain.vec()
+    assert dr.solve(u, chain.F.norm()).converged
+    # θ ≈ λ_max(BK) ≤ 1: the Lanczos scale sits at or below the bound's safety·Δt²/4
+    scale = dr.fictitious_mass.scale
+    assert 0.5 * 1.1 / 4 < scale <= 1.1 / 4 * (1 + 1e-6), scale
+    dr.close()

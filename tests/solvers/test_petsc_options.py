@@ -49,3 +49,17 @@ def test_dynamic_relaxation_destroys_its_vectors_and_mass(small_model):
     x = solver.x
     solver.close()
     assert x.handle == 0 and solver.x is None and solver.dr.mass is None
+
+
+def test_multigrid_dr_destroys_its_ksp_and_leaves_no_options(small_model):
+    model = small_model(n_meridian=6)
+    solver = RelaxationStepSolver(model, DynamicRelaxationOptions(
+        mass="multigrid", mass_scale="lanczos", damping="spectral"))
+    model.set_iop_mmHg(1.0)
+    assert solver.solve_step().iterations > 0  # converged or not (docs/dynamic-relaxation.md)
+    mass = solver.dr.fictitious_mass
+    ksp = mass._ksp
+    assert ksp.getPC().getType() == "gamg"
+    assert petsc_options.present(mass.prefix) == []  # set only while PETSc reads them
+    solver.close()
+    assert ksp.handle == 0 and mass._ksp is None and solver._nullspace is None
