@@ -104,9 +104,8 @@ def test_multigrid_mass_matches_newton_with_few_iterations(newton_healthy):
     """The V-cycle mass: every level agrees with Newton as the other masses do. Its M⁻¹K has
     κ ≈ 20 (the column blocks': 675), so a level takes ≤ 250 iterations where the block mass
     takes 240–430 and Gershgorin's ~1,500.
-    Serial only, because on 2 ranks GAMG aggregates differently and the first step from the
-    unloaded state overshoots and inverts elements at every cut-back: a known gap, described
-    in docs/dynamic-relaxation.md ("The first step from the unloaded state")."""
+    Serial only: on 2 ranks the V-cycle mass diverges even at 0.3 mmHg, an open defect
+    (docs/dynamic-relaxation.md, "It fails under MPI")."""
     model = CorneaModel(_mesh(26))
     apex, fields, records = _ramp(model, _dr(model, **MULTIGRID), LEVELS)
     _assert_agrees(apex, fields, newton_healthy)
