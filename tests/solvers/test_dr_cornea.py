@@ -96,22 +96,31 @@ def test_dr_matches_newton_on_healthy_inflation(newton_healthy, mass):
     assert [e["predicted"] for r in records for e in r.extra] == [False] + [True] * (len(LEVELS) - 1)
 
 
-MULTIGRID = {"mass": "multigrid", "mass_scale": "lanczos", "damping": "spectral"}
+MULTIGRID = {"mass": "multigrid", "mass_scale": "lanczos"}
 
 
-@pytest.mark.serial
-def test_multigrid_mass_matches_newton_with_few_iterations(newton_healthy):
-    """The V-cycle mass: every level agrees with Newton as the other masses do. Its M⁻¹K has
-    κ ≈ 20 (the column blocks': 675), so a level takes ≤ 250 iterations where the block mass
-    takes 240–430 and Gershgorin's ~1,500.
-    Serial only: on 2 ranks the V-cycle mass diverges even at 0.3 mmHg, an open defect
-    (docs/dynamic-relaxation.md, "It fails under MPI")."""
+def test_multigrid_mass_matches_newton(newton_healthy):
+    """The V-cycle mass with Rayleigh damping, serially and on 2 ranks (where GAMG aggregates
+    per partition): every level agrees with Newton as the other masses do, each in one solve.
+    Its M⁻¹K has κ ≈ 20 serially and ≈ 60 on 2 ranks (the column blocks': 675)."""
     model = CorneaModel(_mesh(26))
     apex, fields, records = _ramp(model, _dr(model, **MULTIGRID), LEVELS)
     _assert_agrees(apex, fields, newton_healthy)
+    assert all(r.substeps == 1 and r.cutbacks == 0 for r in records)
+    assert all(0 < e["mass_scale"] < 1 for r in records for e in r.extra)
+
+
+@pytest.mark.serial
+def test_multigrid_mass_with_spectral_damping_needs_few_iterations(newton_healthy):
+    """Spectral damping (ω₀ from the Lanczos lowest Ritz value): ≤ 250 iterations per level,
+    where the block mass takes 240–430 and Gershgorin's ~1,500. Serial only: on 2 ranks this
+    combination stagnates or diverges even at 0.3 mmHg, an open defect
+    (docs/dynamic-relaxation.md, "It fails under MPI")."""
+    model = CorneaModel(_mesh(26))
+    apex, fields, records = _ramp(model, _dr(model, damping="spectral", **MULTIGRID), LEVELS)
+    _assert_agrees(apex, fields, newton_healthy)
     iterations = [r.iterations for r in records]
     assert max(iterations) <= 250, iterations
-    assert all(0 < e["mass_scale"] < 1 for r in records for e in r.extra)
 
 
 @pytest.mark.serial
