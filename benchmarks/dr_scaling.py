@@ -9,12 +9,14 @@ the process, peak memory per rank, DR iterations. Three scenes:
 * `keratoconus`: the keratoconus demo (half model, d_max = 1, 10 levels to 15 mmHg).
 
 Methods: Newton + LU (MUMPS), Newton + GMRES/GAMG, DR with the column-block mass (Lanczos
-scale) and DR with the V-cycle mass (`mass = "multigrid"`, Lanczos scale, spectral damping).
+scale) and DR with the V-cycle mass (`mass = "multigrid"`, Lanczos scale), with spectral or
+Rayleigh damping.
 Equal tolerance: DR stops at ||R|| <= 1e-10 ||F||; Newton ends below that (its last step is
 quadratic: ~1e-13 ||F||). Prints one JSON row per case, writes benchmarks/out/dr_scaling.csv
 and docs/figures/dr_scaling.png (both atomically).
 
     python benchmarks/dr_scaling.py [--quick] [--only healthy-1level|healthy-ramp|keratoconus]
+                                    [--methods NAME ...] [--plot-only]
 """
 
 from __future__ import annotations
@@ -41,24 +43,26 @@ METHODS = {
     "dr-multigrid": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                           'solver.dynamic_relaxation.mass_scale="lanczos"',
                           'solver.dynamic_relaxation.damping="spectral"'],
+    "dr-multigrid-rayleigh": DR + ['solver.dynamic_relaxation.mass="multigrid"',
+                                   'solver.dynamic_relaxation.mass_scale="lanczos"'],
 }
 MESHES = [(26, 3), (60, 5), (120, 5)]
 FIELDS = ["scene", "method", "n_meridian", "n_layers", "dofs", "status", "levels", "substeps",
           "iterations", "iterations_per_substep", "wall_s", "solve_s", "peak_rss_GiB", "apex_mm"]
 
 
-def cases(quick: bool, only: str | None):
+def cases(quick: bool, only: str | None, methods: list[str]):
     meshes = MESHES[:2] if quick else MESHES
     out = []
     if only in (None, "healthy-1level"):
         out += [("healthy-1level", HEALTHY, m, n_m, n_l, ["loading.iop_mmHg=[15.0]",
                                                           'mesh.symmetry="quarter"'])
-                for n_m, n_l in meshes for m in METHODS
+                for n_m, n_l in meshes for m in methods
                 if not (m == "dr-block" and n_m > 60 and quick)]
     if only in (None, "healthy-ramp"):
-        out += [("healthy-ramp", HEALTHY, m, 26, 3, ['mesh.symmetry="quarter"']) for m in METHODS]
+        out += [("healthy-ramp", HEALTHY, m, 26, 3, ['mesh.symmetry="quarter"']) for m in methods]
     if only in (None, "keratoconus"):
-        out += [("keratoconus", KERATOCONUS, m, 26, 3, []) for m in METHODS]
+        out += [("keratoconus", KERATOCONUS, m, 26, 3, []) for m in methods]
     return out
 
 
@@ -109,13 +113,14 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the two smaller meshes only")
     p.add_argument("--only", choices=["healthy-1level", "healthy-ramp", "keratoconus"])
+    p.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(METHODS))
     p.add_argument("--plot-only", action="store_true", help="redraw the figure from the CSV")
     args = p.parse_args(argv)
     path = OUT / "dr_scaling.csv"
     if args.plot_only:
         plot(FIGURE, list(csv.DictReader(path.open())))
         return
-    todo = cases(args.quick, args.only)
+    todo = cases(args.quick, args.only, args.methods)
     warm_meshes(sorted({(str(scene), n_m, n_l, "quarter" if scene == HEALTHY else "half")
                         for _, scene, _, n_m, n_l, _ in todo}))
     OUT.mkdir(parents=True, exist_ok=True)
