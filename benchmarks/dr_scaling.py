@@ -84,16 +84,16 @@ def plot(path: Path, rows: list[dict]) -> None:
 
     fig = Figure(figsize=(10, 4), layout="constrained")
     ax_t, ax_i = fig.subplots(1, 2)
-    for method in METHODS:
+    for colour, method in enumerate(METHODS):
         pts = sorted((int(r["dofs"]), float(r["wall_s"]), float(r["iterations_per_substep"]))
                      for r in rows if r["scene"] == "healthy-1level" and r["method"] == method
                      and r["status"] == "ok")
         if not pts:
             continue
         dofs, wall, its = zip(*pts)
-        ax_t.loglog(dofs, wall, "o-", label=method)
-        if method.startswith("dr"):
-            ax_i.loglog(dofs, its, "o-", label=method)
+        ax_t.loglog(dofs, wall, "o-", color=f"C{colour}", label=method)
+        if method.startswith("dr"):  # one colour per method on both panels
+            ax_i.loglog(dofs, its, "o-", color=f"C{colour}", label=method)
     ax_t.set(xlabel="dofs (quarter model)", ylabel="wall s, one level to 15 mmHg",
              title="time (outputs off)")
     ax_i.set(xlabel="dofs (quarter model)", ylabel="DR iterations per sub-step",
