@@ -9,8 +9,8 @@ the process, peak memory per rank, DR iterations. Three scenes:
 * `keratoconus`: the keratoconus demo (half model, d_max = 1, 10 levels to 15 mmHg).
 
 Methods: Newton + LU (MUMPS), Newton + GMRES/GAMG, DR with the column-block mass (Lanczos
-scale) and DR with the V-cycle mass (`mass = "multigrid"`, Lanczos scale), with spectral or
-Rayleigh damping.
+scale) and DR with the V-cycle mass (`mass = "multigrid"`): Lanczos scale with spectral or
+Rayleigh damping, and the defaults (the V-cycle's bound λ_max ≤ 1, Rayleigh damping).
 Equal tolerance: DR stops at ||R|| <= 1e-10 ||F||; Newton ends below that (its last step is
 quadratic: ~1e-13 ||F||). Prints one JSON row per case, writes benchmarks/out/dr_scaling.csv
 and docs/figures/dr_scaling.png (both atomically).
@@ -45,6 +45,7 @@ METHODS = {
                           'solver.dynamic_relaxation.damping="spectral"'],
     "dr-multigrid-rayleigh": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                                    'solver.dynamic_relaxation.mass_scale="lanczos"'],
+    "dr-multigrid-bound": DR + ['solver.dynamic_relaxation.mass="multigrid"'],
 }
 MESHES = [(26, 3), (60, 5), (120, 5)]
 FIELDS = ["scene", "method", "n_meridian", "n_layers", "dofs", "status", "levels", "substeps",

@@ -100,14 +100,16 @@ MULTIGRID = {"mass": "multigrid", "mass_scale": "lanczos"}
 
 
 def test_multigrid_mass_matches_newton(newton_healthy):
-    """The V-cycle mass with Rayleigh damping, serially and on 2 ranks (where GAMG aggregates
-    per partition): every level agrees with Newton as the other masses do, each in one solve.
-    Its M⁻¹K has κ ≈ 20 serially and ≈ 60 on 2 ranks (the column blocks': 675)."""
+    """The V-cycle mass with its defaults (the bound λ_max(BK) ≤ 1, Rayleigh damping), serially
+    and on 2 ranks (where GAMG aggregates per partition): every level agrees with Newton as the
+    other masses do, each in one solve. Its M⁻¹K has κ ≈ 20 serially and ≈ 60 on 2 ranks (the
+    column blocks': 675)."""
     model = CorneaModel(_mesh(26))
-    apex, fields, records = _ramp(model, _dr(model, **MULTIGRID), LEVELS)
+    apex, fields, records = _ramp(model, _dr(model, mass="multigrid"), LEVELS)
     _assert_agrees(apex, fields, newton_healthy)
     assert all(r.substeps == 1 and r.cutbacks == 0 for r in records)
-    assert all(0 < e["mass_scale"] < 1 for r in records for e in r.extra)
+    # M = c B⁻¹ with c = safety Δt²/4 (or heavier, where rule (a) saw stiffening)
+    assert all(1.1 / 4 <= e["mass_scale"] < 1 for r in records for e in r.extra)
 
 
 @pytest.mark.serial
