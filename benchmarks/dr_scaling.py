@@ -16,7 +16,7 @@ quadratic: ~1e-13 ||F||). Prints one JSON row per case, writes benchmarks/out/dr
 and docs/figures/dr_scaling.png (both atomically).
 
     python benchmarks/dr_scaling.py [--quick] [--only healthy-1level|healthy-ramp|keratoconus]
-                                    [--methods NAME ...] [--plot-only]
+                                    [--methods NAME ...] [--large] [--plot-only]
 """
 
 from __future__ import annotations
@@ -48,12 +48,13 @@ METHODS = {
     "dr-multigrid-bound": DR + ['solver.dynamic_relaxation.mass="multigrid"'],
 }
 MESHES = [(26, 3), (60, 5), (120, 5)]
+LARGE = (236, 5)  # 254,898 dofs (quarter): --large
 FIELDS = ["scene", "method", "n_meridian", "n_layers", "dofs", "status", "levels", "substeps",
           "iterations", "iterations_per_substep", "wall_s", "solve_s", "peak_rss_GiB", "apex_mm"]
 
 
-def cases(quick: bool, only: str | None, methods: list[str]):
-    meshes = MESHES[:2] if quick else MESHES
+def cases(quick: bool, only: str | None, methods: list[str], large: bool = False):
+    meshes = MESHES[:2] if quick else MESHES + ([LARGE] if large else [])
     out = []
     if only in (None, "healthy-1level"):
         out += [("healthy-1level", HEALTHY, m, n_m, n_l, ["loading.iop_mmHg=[15.0]",
@@ -115,13 +116,14 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="the two smaller meshes only")
     p.add_argument("--only", choices=["healthy-1level", "healthy-ramp", "keratoconus"])
     p.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(METHODS))
+    p.add_argument("--large", action="store_true", help="also the 255k-dof mesh (236 x 5)")
     p.add_argument("--plot-only", action="store_true", help="redraw the figure from the CSV")
     args = p.parse_args(argv)
     path = OUT / "dr_scaling.csv"
     if args.plot_only:
         plot(FIGURE, list(csv.DictReader(path.open())))
         return
-    todo = cases(args.quick, args.only, args.methods)
+    todo = cases(args.quick, args.only, args.methods, args.large)
     warm_meshes(sorted({(str(scene), n_m, n_l, "quarter" if scene == HEALTHY else "half")
                         for _, scene, _, n_m, n_l, _ in todo}))
     OUT.mkdir(parents=True, exist_ok=True)
