@@ -80,7 +80,43 @@ def _abs_row_sums(ai: np.ndarray, av: np.ndarray) -> np.ndarray:
     return np.bincount(rows, weights=np.abs(av), minlength=nloc)
 
 
-class FictitiousMass:
+def assemble_tangent(tangent: TangentFn, K: PETSc.Mat, u: PETSc.Vec):
+    """K = the tangent at u; its local CSR arrays. NonFiniteTangent on every rank if any rank's
+    has a NaN/Inf (a collapsed element: no mass can be built, the solve has failed)."""
+    K.zeroEntries()
+    tangent(u, K)
+    K.assemble()
+    ai, aj, av = K.getValuesCSR()
+    if K.getComm().tompi4py().allreduce(not bool(np.isfinite(av).all()), op=MPI.LOR):
+        raise NonFiniteTangent("tangent is not finite")
+    return ai, aj, av
+
+
+class ScaledMass:
+    """What every tangent-based mass keeps of its scale M = c M₀: c (``scale``), the floor that
+    the on-growth rule (a) learns, and the lowest Ritz value of its last Lanczos estimate."""
+
+    def __init__(self, options: DynamicRelaxationOptions):
+        self.options = options
+        self.scale = 1.0
+        self.scale_floor = 0.0  # a lower bound of the Lanczos scale learnt from instabilities
+        self.ready = False
+        self._ritz_min = math.nan  # the lowest Ritz value of M₀⁻¹K at the last Lanczos estimate
+
+    @property
+    def lowest_frequency(self) -> float:
+        """ω₀ = √λ_min(M⁻¹K) from the lowest Ritz value of the last Lanczos estimate (an
+        estimate from above); nan without one."""
+        return math.sqrt(self._ritz_min / self.scale)
+
+    def raise_scale_floor(self, omega_dt_sq: float) -> None:
+        """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
+        so keep the next Lanczos scale at or above the c that puts it at the bound."""
+        floor = self.scale * omega_dt_sq * self.options.safety / 4.0
+        self.scale_floor = max(self.scale_floor, floor)
+
+
+class FictitiousMass(ScaledMass):
     """The mass M of one DynamicRelaxation (see the module docstring), on the vectors' layout.
 
     diag      the diagonal of M (a Vec; for "block" for inspection only, M is ``block[0]``).
@@ -102,7 +138,7 @@ class FictitiousMass:
                 raise InputError("mass_blocks", 'mass="block" needs a block id per local dof')
         elif cfl_mass is None:
             raise InputError("cfl_mass", 'mass="cfl" needs a Vec or a callable cfl_mass(u, m)')
-        self.options = options
+        super().__init__(options)
         self.tangent = tangent
         self.K = tangent_matrix
         self.cfl_mass = cfl_mass
@@ -111,22 +147,12 @@ class FictitiousMass:
         self._block_ids = None if block_ids is None else check_block_ids(block_ids)
         self.blocks: Optional[BlockLayout] = None
         self.block = None
-        self.scale = 1.0
-        self.scale_floor = 0.0  # a lower bound of the Lanczos scale learnt from instabilities
-        self.ready = False
-        self._ritz_min = math.nan  # the lowest Ritz value of M₀⁻¹K at the last Lanczos estimate
 
     @property
     def stability_bound(self) -> float:
         """The bound on ω²Δt² that the mass guarantees: 4/safety for the tangent-based masses;
         a caller's CFL mass guarantees nothing, so there only the stability limit 4 itself."""
         return 4.0 / self.options.safety if self.options.mass in ("gershgorin", "block") else 4.0
-
-    @property
-    def lowest_frequency(self) -> float:
-        """ω₀ = √λ_min(M⁻¹K) from the lowest Ritz value of the last Lanczos estimate (an
-        estimate from above); nan without one."""
-        return math.sqrt(self._ritz_min / self.scale)
 
     def fit(self, u: PETSc.Vec) -> bool:
         """Make the mass's vectors match u's layout; False if they had to be (re)created (then
@@ -175,12 +201,6 @@ class FictitiousMass:
     def stiffen(self, omega_dt_sq: float) -> None:
         """Rule (a) fired: these masses are rebuilt from the tangent instead (None)."""
         return None
-
-    def raise_scale_floor(self, omega_dt_sq: float) -> None:
-        """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
-        so keep the next Lanczos scale at or above the c that puts it at the bound."""
-        floor = self.scale * omega_dt_sq * self.options.safety / 4.0
-        self.scale_floor = max(self.scale_floor, floor)
 
     def _bound_factor(self) -> float:
         o = self.options
@@ -263,17 +283,7 @@ class FictitiousMass:
         self._inv_diag.pointwiseDivide(self._inv_diag, self.diag)
 
     def _tangent_csr(self, u: PETSc.Vec):
-        """The tangent at u as local CSR arrays; NonFiniteTangent on every rank if any rank's
-        has a NaN/Inf (a collapsed element: the mass cannot be built, the solve has failed)."""
-        K = self.K
-        K.zeroEntries()
-        self.tangent(u, K)
-        K.assemble()
-        ai, aj, av = K.getValuesCSR()
-        comm = K.getComm().tompi4py()
-        if comm.allreduce(not bool(np.isfinite(av).all()), op=MPI.LOR):
-            raise NonFiniteTangent("tangent is not finite")
-        return ai, aj, av
+        return assemble_tangent(self.tangent, self.K, u)
 
     def _assemble_block(self, u: PETSc.Vec, bound: bool) -> None:
         """block = (s B, (s B)⁻¹) with s from the ∞-norm bound, or s = 1 (the bare blocks,

@@ -34,11 +34,10 @@ from typing import Optional
 
 import numpy as np
 
-from mpi4py import MPI
 from petsc4py import PETSc
 
 from .. import petsc_options
-from .mass import NonFiniteTangent
+from .mass import ScaledMass, assemble_tangent
 from .options import DynamicRelaxationOptions
 
 # The V-cycle. SOR (PETSc's local symmetric sweep) inside the default Chebyshev level solver:
@@ -55,7 +54,7 @@ V_CYCLE_OPTIONS = {
 MAX_STIFFENINGS = 3  # heavier masses (rule (a)) before a new V-cycle
 
 
-class MultigridMass:
+class MultigridMass(ScaledMass):
     """M⁻¹ = one GAMG V-cycle of the tangent, scaled (module docstring). The interface of
     `mass.FictitiousMass` that the solver uses, with ``apply`` replaced by ``momentum``.
 
@@ -64,30 +63,20 @@ class MultigridMass:
     It owns its KSP (and so the V-cycle); ``close()`` destroys it.
     """
 
-
     def __init__(self, options: DynamicRelaxationOptions, tangent, tangent_matrix: PETSc.Mat,
                  near_nullspace: Optional[PETSc.NullSpace] = None):
-        self.options, self.tangent, self.K = options, tangent, tangent_matrix
+        super().__init__(options)  # scale: c in M = c B⁻¹
+        self.tangent, self.K = tangent, tangent_matrix
         self.near_nullspace = near_nullspace
         self.prefix = petsc_options.unique_prefix("dr_multigrid")
         self._ksp: Optional[PETSc.KSP] = None
         self.diag = None  # no diagonal to show: M is not formed
-        self.scale = 1.0  # c in M = c B⁻¹
-        self.scale_floor = 0.0
-        self.ready = False
         self._vectors = None  # the layout the mass was made for
-        self._ritz_min = math.nan  # the lowest Ritz value of BK at the last Lanczos estimate
         self._stiffenings = 0  # `stiffen` calls since the last V-cycle
 
     @property
     def stability_bound(self) -> float:
         return 4.0 / self.options.safety
-
-    @property
-    def lowest_frequency(self) -> float:
-        """ω₀ = √λ_min(M⁻¹K) from the lowest Ritz value of the last Lanczos estimate (an
-        estimate from above); nan without one."""
-        return math.sqrt(self._ritz_min / self.scale)
 
     def fit(self, u: PETSc.Vec) -> bool:
         """False when the layout changed (then there is no mass to reuse)."""
@@ -116,12 +105,6 @@ class MultigridMass:
         self.scale *= factor
         return factor
 
-    def raise_scale_floor(self, omega_dt_sq: float) -> None:
-        """Rule (a) saw ω²Δt² = omega_dt_sq with the current scale: keep the next scale at or
-        above the c that puts that mode at the bound (without it, rule (a) fires again at
-        once: 22 V-cycles instead of 17 on the 17k-dof ramp to 15 mmHg)."""
-        self.scale_floor = max(self.scale_floor, self.scale * omega_dt_sq * self.options.safety / 4.0)
-
     def assemble(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """The V-cycle of the tangent at u, and its scale (r: the residual at u, the start of
         the Lanczos estimate)."""
@@ -140,15 +123,9 @@ class MultigridMass:
         self.ready = True
 
     def _assemble_tangent(self, u: PETSc.Vec) -> None:
-        K = self.K
-        K.zeroEntries()
-        self.tangent(u, K)
-        K.assemble()
-        _, _, av = K.getValuesCSR()
-        if K.getComm().tompi4py().allreduce(not bool(np.isfinite(av).all()), op=MPI.LOR):
-            raise NonFiniteTangent("tangent is not finite")
+        assemble_tangent(self.tangent, self.K, u)
         if self.near_nullspace is not None:
-            K.setNearNullSpace(self.near_nullspace)
+            self.K.setNearNullSpace(self.near_nullspace)
 
     def _create_ksp(self) -> PETSc.KSP:
         ksp = PETSc.KSP().create(self.K.getComm())

@@ -78,7 +78,6 @@ failure ``u`` is restored to its value at entry (the caller's last converged sta
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Callable, Optional, Union
 
 import numpy as np
@@ -89,101 +88,10 @@ from ...errors import InputError
 from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
 from .multigrid_mass import MultigridMass
 from .options import DynamicRelaxationOptions
+from .state import DRResult, SolveState
 
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
 MonitorFn = Callable[[int, float, float, float], None]
-
-
-@dataclass
-class DRResult:
-    """Outcome of one :meth:`DynamicRelaxation.solve`.
-
-    reason: "converged" | "max_iterations" | "diverged: ..." (non-finite or growing residual).
-    iterations: residual evaluations after the initial one (= displacement updates, kinetic
-        resets included). residual_history[i] = ‖R‖₂ after i iterations (length iterations+1).
-    kinetic_energy_history: ½ vᵀMv of each half-step velocity computed.
-    omega_history: ω₀ = sqrt of the Rayleigh quotient after each iteration that had one (both
-        damping modes; for "kinetic" it is diagnostic only).
-    mass_assemblies: mass computations in this solve (the initial one included).
-    kinetic_resets: velocity resets at kinetic-energy peaks.
-    mass_scale: the factor c ≤ 1 of mass_scale="lanczos" at the last assembly (1 otherwise).
-    """
-
-    converged: bool
-    reason: str
-    iterations: int
-    residual_norm: float
-    residual_history: list = field(default_factory=list)
-    kinetic_energy_history: list = field(default_factory=list)
-    omega_history: list = field(default_factory=list)
-    mass_assemblies: int = 0
-    kinetic_resets: int = 0
-    mass_scale: float = 1.0
-
-    @property
-    def omega(self) -> float:
-        """The last Rayleigh-quotient estimate of the first eigenfrequency (nan if none)."""
-        return self.omega_history[-1] if self.omega_history else float("nan")
-
-
-@dataclass
-class _SolveState:
-    """The loop locals of one solve. ``u`` is the caller's Vec (updated in place); the work
-    vectors are the solve's own (``destroy()`` them)."""
-
-    # fixed for the solve by the options and force_norm
-    u: PETSc.Vec
-    dt: float
-    tol: float               # converged when ‖R‖₂ ≤ tol
-    interval: Optional[int]  # mass_refresh="every:N": N
-    on_growth: bool          # mass_refresh="on-growth"
-    kinetic: bool            # damping="kinetic"
-    spectral: bool           # damping="spectral"
-    bound: float             # rule (a): refresh when ω₀²Δt² exceeds it
-    rate_window: int         # iterations between two rate tests ("converging too slowly")
-    # work vectors
-    u_entry: PETSc.Vec = field(init=False)  # u at entry, restored on failure
-    r: PETSc.Vec = field(init=False)        # residual T − F at the current u
-    r_prev: PETSc.Vec = field(init=False)   # residual of the previous iterate
-    acc: PETSc.Vec = field(init=False)      # M⁻¹R = −M⁻¹ r
-    v: PETSc.Vec = field(init=False)        # v^{n−½}
-    v_new: PETSc.Vec = field(init=False)    # v^{n+½} (kinetic damping)
-    p: PETSc.Vec = field(init=False)        # the momentum M v^{n−½}
-    p_new: PETSc.Vec = field(init=False)    # M v^{n+½} (kinetic damping)
-    work: PETSc.Vec = field(init=False)
-    # the iterate
-    it: int = 0
-    rnorm: float = float("nan")
-    omega: float = float("nan")  # the last Rayleigh-quotient ω₀
-    ke: float = 0.0              # ½ vᵀMv of v^{n−½}, in the current mass
-    restart: bool = True         # next step starts from rest (first step, after a kinetic reset)
-    # reference norms of the exit and refresh tests
-    r0: float = float("nan")         # ‖R⁰‖₂ (divergence)
-    r_ref: float = float("nan")      # ‖R‖₂ at the last mass assembly (rule (b))
-    best: float = float("nan")       # best ‖R‖₂ so far, 10 % steps (stagnation) ...
-    best_it: int = 0                 # ... reached at this iteration
-    rate_best: float = float("nan")  # best ‖R‖₂ at the last rate test ...
-    rate_it: int = 0                 # ... done at this iteration
-    # for the DRResult
-    assemblies: int = 0
-    resets: int = 0
-    res_hist: list = field(default_factory=list)
-    ke_hist: list = field(default_factory=list)
-    om_hist: list = field(default_factory=list)
-
-    def __post_init__(self):
-        self.u_entry = self.u.copy()
-        self.r, self.r_prev, self.acc, self.v, self.v_new, self.p, self.p_new, self.work = (
-            self.u.duplicate() for _ in range(8))
-
-    def destroy(self) -> None:
-        for x in (self.u_entry, self.r, self.r_prev, self.acc, self.v, self.v_new, self.p,
-                  self.p_new, self.work):
-            x.destroy()
-
-    def set_kinetic_energy(self) -> None:
-        """ke = ½ vᵀM v = ½ vᵀp."""
-        self.ke = 0.5 * self.v.dot(self.p)
 
 
 class DynamicRelaxation:
@@ -253,16 +161,16 @@ class DynamicRelaxation:
         finally:
             s.destroy()
 
-    def _new_state(self, u: PETSc.Vec, force_norm: float) -> _SolveState:
+    def _new_state(self, u: PETSc.Vec, force_norm: float) -> SolveState:
         """The loop state: the settings the options imply for this solve, fresh work vectors."""
         o = self.options
-        return _SolveState(
+        return SolveState(
             u=u, dt=o.time_step, tol=max(o.rtol * float(force_norm), o.atol),
             interval=o.refresh_interval, on_growth=o.mass_refresh == "on-growth",
             kinetic=o.damping == "kinetic", spectral=o.damping == "spectral", bound=self._mass.stability_bound,
             rate_window=max(1000, o.stagnation_iterations // 5))
 
-    def _relax(self, s: _SolveState, reuse: bool) -> str:
+    def _relax(self, s: SolveState, reuse: bool) -> str:
         """Iterate from u to an exit; its reason."""
         try:
             self._start(s, reuse)
@@ -272,7 +180,7 @@ class DynamicRelaxation:
         except NonFiniteTangent as err:  # collective: every rank got here
             return f"diverged: {err} (no mass can be built from it)"
 
-    def _start(self, s: _SolveState, reuse: bool) -> None:
+    def _start(self, s: SolveState, reuse: bool) -> None:
         """The initial residual, the mass (unless the last solve's is reused), the references."""
         self.residual(s.u, s.r)
         s.rnorm = s.r.norm()
@@ -284,7 +192,7 @@ class DynamicRelaxation:
         if self.monitor is not None:
             self.monitor(s.it, s.rnorm, s.ke, s.omega)
 
-    def _finish(self, s: _SolveState, reason: str) -> DRResult:
+    def _finish(self, s: SolveState, reason: str) -> DRResult:
         """Restore u on failure; the result."""
         converged = reason == "converged"
         if not converged:
@@ -296,7 +204,7 @@ class DynamicRelaxation:
                         kinetic_resets=s.resets, mass_scale=self._mass.scale)
 
     # -- the exits -------------------------------------------------------------------------
-    def _exit_reason(self, s: _SolveState) -> Optional[str]:
+    def _exit_reason(self, s: SolveState) -> Optional[str]:
         """Why the loop stops at the current iterate, or None to go on."""
         o = self.options
         if not math.isfinite(s.rnorm):
@@ -309,7 +217,7 @@ class DynamicRelaxation:
             return "max_iterations"
         return self._give_up_reason(s)
 
-    def _give_up_reason(self, s: _SolveState) -> Optional[str]:
+    def _give_up_reason(self, s: SolveState) -> Optional[str]:
         """Fail early rather than at max_iterations: when the best ‖R‖₂ has not fallen by 10 %
         for stagnation_iterations, or (every rate_window iterations) when its rate since the
         last test predicts an overrun. Updates the references of both tests."""
@@ -329,7 +237,7 @@ class DynamicRelaxation:
         return None
 
     # -- one iteration ---------------------------------------------------------------------
-    def _step(self, s: _SolveState) -> None:
+    def _step(self, s: SolveState) -> None:
         """v^{n+½}, then u^{n+1} = u^n + Δt v^{n+½}, its residual and the refresh rules — unless
         a kinetic reset moved u back to the energy peak instead (itself an iteration)."""
         self._acceleration(s)
@@ -347,12 +255,12 @@ class DynamicRelaxation:
         if self._refresh_due(s):
             self._reassemble_mass(s)
 
-    def _acceleration(self, s: _SolveState) -> None:
+    def _acceleration(self, s: SolveState) -> None:
         """acc = M⁻¹R = −M⁻¹ r."""
         self._mass.apply_inverse(s.r, s.acc)
         s.acc.scale(-1.0)
 
-    def _start_from_rest(self, s: _SolveState) -> None:
+    def _start_from_rest(self, s: SolveState) -> None:
         """v^{½} = (Δt/2) M⁻¹R: a start from rest at the current u."""
         s.v.set(0.0)
         s.v.axpy(0.5 * s.dt, s.acc)
@@ -362,7 +270,7 @@ class DynamicRelaxation:
         s.ke_hist.append(s.ke)
         s.restart = False
 
-    def _rayleigh_quotient(self, s: _SolveState) -> None:
+    def _rayleigh_quotient(self, s: SolveState) -> None:
         """ω₀ from the Oakley–Knight modified Rayleigh quotient, Δu = Δt v^{n−½}; then
         on-growth rule (a)."""
         dt = s.dt
@@ -386,7 +294,7 @@ class DynamicRelaxation:
             self._reassemble_mass(s)
             self._acceleration(s)
 
-    def _damped_step(self, s: _SolveState) -> None:
+    def _damped_step(self, s: SolveState) -> None:
         """v^{n+½} with damping c = 2ω₀, ω₀ the Rayleigh quotient's (none before the first
         estimate) or, for damping="spectral", the mass's Lanczos estimate."""
         omega = self._mass.lowest_frequency if s.spectral else math.nan
@@ -399,7 +307,7 @@ class DynamicRelaxation:
         s.set_kinetic_energy()
         s.ke_hist.append(s.ke)
 
-    def _kinetic_step(self, s: _SolveState) -> bool:
+    def _kinetic_step(self, s: SolveState) -> bool:
         """Undamped v^{n+½}. If its kinetic energy fell, the peak was at t^{n−½}: move u back
         there, u_peak = u^n − ½Δt v^{n−½}, evaluate it and restart from rest; True then."""
         s.v_new.waxpy(s.dt, s.acc, s.v)
@@ -417,7 +325,7 @@ class DynamicRelaxation:
         s.ke = ke_new
         return False
 
-    def _evaluate(self, s: _SolveState, ke_shown: float) -> None:
+    def _evaluate(self, s: SolveState, ke_shown: float) -> None:
         """The residual at the new u: one iteration (the monitor is shown ke_shown)."""
         s.r, s.r_prev = s.r_prev, s.r
         s.it += 1
@@ -428,7 +336,7 @@ class DynamicRelaxation:
             self.monitor(s.it, s.rnorm, ke_shown, s.omega)
 
     # -- mass refresh ----------------------------------------------------------------------
-    def _refresh_due(self, s: _SolveState) -> bool:
+    def _refresh_due(self, s: SolveState) -> bool:
         """Rule "every:N", or on-growth rule (b), after an iteration."""
         if not math.isfinite(s.rnorm) or s.rnorm <= s.tol:
             return False  # diverged or converged: the loop stops at its next check
@@ -436,7 +344,7 @@ class DynamicRelaxation:
             return True
         return s.on_growth and s.rnorm > self.options.refresh_growth * s.r_ref
 
-    def _reassemble_mass(self, s: _SolveState) -> None:
+    def _reassemble_mass(self, s: SolveState) -> None:
         """A new mass at the current u; rule (b) measures growth from here."""
         self._mass.assemble(s.u, s.r)
         s.assemblies += 1
