@@ -160,8 +160,7 @@ def curvature_per_mm(surface: FittedSurface, x, y, kind: str = "axial", centre="
     apex = r < _APEX_RADIUS_MM
     rr = np.where(apex, 1.0, r)
     c, s = np.where(apex, 1.0, dx / rr), np.where(apex, 0.0, dy / rr)
-    zx, zy = surface.gradient(x, y)
-    zxx, zxy, zyy = surface.hessian(x, y)
+    (zx, zy), (zxx, zxy, zyy) = surface.gradient_and_hessian(x, y)
     g1 = zx * c + zy * s
     if kind == "axial":
         kappa = -g1 / (rr * np.sqrt(1.0 + g1**2))
@@ -210,8 +209,9 @@ def power_map(surface: FittedSurface, kind: str = "axial", diameter_mm: float | 
     tx, ty = mx + np.linspace(-half, half, n_samples), my + np.linspace(-half, half, n_samples)
     x, y = np.meshgrid(tx, ty)
     inside = (np.hypot(x, y) <= rho * (1 + 1e-12)) & (np.hypot(x - mx, y - my) <= half * (1 + 1e-12))
-    p = power_D(surface, x, y, kind, (x0, y0))
-    return PowerMap(kind, tx, ty, np.where(inside, p, np.nan), x0, y0)
+    p = np.full(x.shape, np.nan)
+    p[inside] = power_D(surface, x[inside], y[inside], kind, (x0, y0))  # (the corners need none)
+    return PowerMap(kind, tx, ty, p, x0, y0)
 
 
 # ----------------------------------------------------------------------------- indices

@@ -200,31 +200,36 @@ class FittedSurface:
         pu, pv = der(pz, axis=0), der(pz, axis=1)
         return pz, pu, pv, der(pu, axis=0), der(pu, axis=1), der(pv, axis=1)
 
-    def _parts(self, x, y, derivatives: int):
+    def _parts(self, x, y, orders: tuple):
+        """The derivatives of each order in `orders` (0: z, 1: gradient, 2: hessian), from one
+        evaluation of the biconic terms and the monomials."""
         x, y = np.asarray(x, float), np.asarray(y, float)
         cx, cy, p = 1 / self.radius_x_mm, 1 / self.radius_y_mm, self.asphericity
         s, (sx, sy), (sxx, sxy, syy) = _biconic_sag_derivatives(cx, cy, p, x, y)
         rho = self.normalisation_radius_mm
         val = _MonomialSums(x / rho, y / rho, self.zernike_order + 1)
         polys = self._poly
-        if derivatives == 0:
-            return self.apex_z_mm - s + val(polys[0])
-        if derivatives == 1:
-            return -sx + val(polys[1]) / rho, -sy + val(polys[2]) / rho
-        return (-sxx + val(polys[3]) / rho**2, -sxy + val(polys[4]) / rho**2,
-                -syy + val(polys[5]) / rho**2)
+        parts = {0: lambda: self.apex_z_mm - s + val(polys[0]),
+                 1: lambda: (-sx + val(polys[1]) / rho, -sy + val(polys[2]) / rho),
+                 2: lambda: (-sxx + val(polys[3]) / rho**2, -sxy + val(polys[4]) / rho**2,
+                             -syy + val(polys[5]) / rho**2)}
+        return tuple(parts[k]() for k in orders)
 
     def z(self, x, y):
         """Height along the optic axis (mm, anterior positive)."""
-        return self._parts(x, y, 0)
+        return self._parts(x, y, (0,))[0]
 
     def gradient(self, x, y):
         """(dz/dx, dz/dy), analytic."""
-        return self._parts(x, y, 1)
+        return self._parts(x, y, (1,))[0]
 
     def hessian(self, x, y):
         """(z_xx, z_xy, z_yy), analytic, 1/mm — what curvature maps are made of."""
-        return self._parts(x, y, 2)
+        return self._parts(x, y, (2,))[0]
+
+    def gradient_and_hessian(self, x, y):
+        """(gradient, hessian) from one evaluation of the terms (a power map needs both)."""
+        return self._parts(x, y, (1, 2))
 
     def sag(self, x, y):
         """Depth below the fitted apex plane z0 (positive away from the apex), as Biconic.sag."""

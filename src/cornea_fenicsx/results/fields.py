@@ -20,7 +20,7 @@ from ..fem.mesh import create, with_nodes
 from ..microstructure.trusswork import build_trusswork
 from .files import atomic_write_text
 from .mirror import mirror_truss_map, mirror_vectors
-from .vtk import pvd, truss_vtu, write_anterior_surface
+from .vtk import TrussVTU, pvd, write_anterior_surface
 
 
 class _WholeCornea:
@@ -55,7 +55,7 @@ class FieldWriter:
         self.final = outdir / "fields"
         self.tmp = outdir / ".fields.tmp"
         self.entries = []
-        self.vtx = self.whole = None
+        self.vtx = self.whole = self.truss_vtu = None
         self.last_displacement = None
         if not enabled:
             return
@@ -87,8 +87,10 @@ class FieldWriter:
         stretch, force = state
         if self.whole is not None:
             stretch, force = stretch[self.whole.index], force[self.whole.index] * self.whole.ratio
+        if self.truss_vtu is None:
+            self.truss_vtu = TrussVTU(grid.nodes, tw.nodes, tw.kind)
         name = f"trusses_{len(self.entries):03d}.vtu"
-        atomic_write_text(self.tmp / name, truss_vtu(grid.nodes, displacement, tw.nodes, tw.kind, stretch, force))
+        atomic_write_text(self.tmp / name, self.truss_vtu(displacement, stretch, force))
         self.entries.append((iop_mmHg, name))
 
     def close(self) -> None:

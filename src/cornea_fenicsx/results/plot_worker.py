@@ -182,9 +182,9 @@ def _draw_batch(parallel: int, jobs: list) -> None:
 
 def _serve(stream) -> None:
     """The worker's loop: draw each pickled (parallel, jobs) batch from `stream` until it ends."""
-    from . import plots  # noqa: F401  (the figure code, and numpy)
+    from . import plots
 
-    import matplotlib.figure  # noqa: F401  (now, while the parent solves, not at the first job)
+    plots.warm_up()  # matplotlib imported and the run's layouts drawn once while the parent solves
 
     while True:
         try:

@@ -30,18 +30,92 @@ def figure(size_in, rect=None):
     return fig, ax
 
 
+# The run's figures have fixed layouts, so a process keeps one Figure per layout and redraws it:
+# matplotlib then builds each axis's ticks, and measures their labels, once per process instead
+# of at every figure (most of a map's time). The plot worker warms them (`warm_up`) while the
+# model is solved; the figures of the last level, which the run waits for, are then redraws.
+_KEPT: dict[str, tuple] = {}
+_LAYOUTS = {"map": ((5.5, 4.6), (_MAP_AXES, _MAP_COLORBAR)), "iop_apex": ((5, 4), (_PLOT_AXES,)),
+            "si_profile": ((7, 3.2), ((0.10, 0.15, 0.86, 0.74),))}
+_COLORBAR = "colorbar"  # the label of a layout's colour bar axes (the second of a map)
+
+
+def kept_figure(layout: str):
+    """(fig, axes...) of a fixed layout: this process's kept Figure, emptied of what the last
+    figure drew on it (a colour bar's axes are cleared whole), or a new one on its own Agg
+    canvas, which keeps its renderer."""
+    if layout in _KEPT:
+        fig, *axes = _KEPT[layout]
+        for ax in axes:
+            _empty(ax)
+        return (fig, *axes)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    size_in, rects = _LAYOUTS[layout]
+    fig = Figure(figsize=size_in, dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = [fig.add_axes(r, label=_COLORBAR if k == 1 and layout == "map" else "") for k, r in enumerate(rects)]
+    _KEPT[layout] = kept = (fig, *axes)
+    return kept
+
+
+def warm_up() -> None:
+    """Draw each kept layout once, to no file, so that its ticks and renderer exist: the plot
+    worker does it while the model is built."""
+    for layout in _LAYOUTS:
+        fig, ax, *_ = kept_figure(layout)
+        ax.plot([-4.0, 4.0], [-4.0, 4.0])
+        fig.canvas.draw()
+
+
+def _empty(ax) -> None:
+    """Remove what was drawn on a kept axes and forget its data limits; keep its ticks."""
+    if ax.get_label() == _COLORBAR:
+        ax.clear()
+        return
+    for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches, *ax.images]:
+        artist.remove()
+    if ax.legend_ is not None:
+        ax.legend_.remove()
+    ax.ignore_existing_data_limits = True
+    ax.set_autoscale_on(True)
+    ax.set_prop_cycle(None)  # the next line's colour is the first again
+
+
 def save_figure(fig, path: Path, tight: bool = True) -> None:
     """Write fig as PNG atomically. tight: crop to the drawn extent (draws the figure twice);
     the run's own figures have fixed layouts and pass False."""
+    if not tight:
+        atomic_write_bytes(path, _rgb_png(fig))
+        return
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight" if tight else None)
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight")
     atomic_write_bytes(path, buf.getvalue())
+
+
+def _rgb_png(fig) -> bytes:
+    """The figure drawn at DPI on its Agg canvas, as an RGB PNG: the background is opaque, and
+    without the alpha channel the encoder has half the work (a figure's PNG took 40 % of a
+    redraw)."""
+    from matplotlib import __version__
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image, PngImagePlugin
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    fig.set_dpi(DPI)
+    canvas.draw()
+    rgb = np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3])
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", f"matplotlib version{__version__}, https://matplotlib.org/")
+    buf = io.BytesIO()
+    Image.fromarray(rgb).save(buf, format="png", compress_level=3, pnginfo=info)
+    return buf.getvalue()
 
 
 def finish_map(fig, ax, path: Path, title: str) -> None:
     """Label an en-face map (x NT, y SI, equal axes), title it and write it atomically. Ticks
-    every 2 mm: matplotlib builds each tick anew at every draw, and a map's time is mostly its
-    ticks and their labels."""
+    every 2 mm: a map's time is mostly its ticks and their labels."""
     from matplotlib.ticker import MultipleLocator
 
     for axis in (ax.xaxis, ax.yaxis):
@@ -60,7 +134,7 @@ def plot_iop_apex(path: Path, steps: list[dict], title: str, limit_points=()) ->
     iop = np.array([0.0] + [s["iop_mmHg"] for s in steps])
     apex = np.array([0.0] + [s["apex_displacement_mm"] for s in steps])
     unstable = np.array([False] + [s.get("stable") is False for s in steps])
-    fig, ax = figure((5, 4), _PLOT_AXES)
+    fig, ax = kept_figure("iop_apex")
     if unstable.any():
         for k in range(1, len(iop)):  # a segment is dashed where it ends on an unstable point
             ax.plot(apex[k - 1:k + 1], iop[k - 1:k + 1], "--" if unstable[k] else "-", color="tab:blue")
@@ -100,7 +174,7 @@ def si_section(grid, displacement: np.ndarray | None):
 
 
 def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float) -> None:
-    fig, ax = figure((7, 3.2), (0.10, 0.15, 0.86, 0.74))
+    fig, ax = kept_figure("si_profile")
     for label, disp, style in (("reference", None, "--"), (f"{iop_mmHg:g} mmHg", displacement, "-")):
         for name, (y, z) in si_section(grid, disp).items():
             ax.plot(y, z, style, color="k" if disp is None else "tab:red", lw=1,
@@ -113,11 +187,11 @@ def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float)
     save_figure(fig, path, tight=False)
 
 
-def _colorbar(fig, mappable, label: str) -> None:
-    """The map's colour bar at its fixed place, with at most 7 labelled ticks."""
+def _colorbar(fig, cax, mappable, label: str) -> None:
+    """The map's colour bar on its axes `cax`, with at most 7 labelled ticks."""
     from matplotlib.ticker import MaxNLocator
 
-    bar = fig.colorbar(mappable, cax=fig.add_axes(_MAP_COLORBAR), label=label)
+    bar = fig.colorbar(mappable, cax=cax, label=label)
     bar.locator = MaxNLocator(7)
     bar.update_ticks()
 
@@ -131,9 +205,9 @@ def plot_power_map(path, power_map, title: str, marker=None) -> None:
     levels = np.arange(np.floor(lo / step) * step, hi + step, step)
     if len(levels) < 2:
         levels = np.array([lo - 0.5 * step, lo + 0.5 * step])
-    fig, ax = figure((5.5, 4.6), _MAP_AXES)
+    fig, ax, cax = kept_figure("map")
     cs = ax.contourf(power_map.x_mm, power_map.y_mm, p, levels=levels, cmap="jet")
-    _colorbar(fig, cs, f"{power_map.kind} power (D)")
+    _colorbar(fig, cax, cs, f"{power_map.kind} power (D)")
     if marker is not None:
         ax.plot(*marker, "k+", ms=12, mew=2)
     finish_map(fig, ax, path, title)
@@ -144,9 +218,9 @@ def plot_thickness_map(path, pachymetry, title: str,
     """PNG of the thickness map in µm (the clinical unit) with the thinnest point (of the
     zone) marked. Written atomically (temporary file, then rename); call on one rank."""
     t_um = 1000.0 * pachymetry.thickness_mm
-    fig, ax = figure((5.5, 4.6), _MAP_AXES)
+    fig, ax, cax = kept_figure("map")
     cs = ax.contourf(pachymetry.x_mm, pachymetry.y_mm, t_um, levels=20, cmap="viridis")  # nice steps
-    _colorbar(fig, cs, "thickness (µm)")
+    _colorbar(fig, cax, cs, "thickness (µm)")
     thin = pachymetry.thinnest(zone_diameter_mm)
     ax.plot(thin.x_mm, thin.y_mm, "r+", ms=12, mew=2, label=f"thinnest {1000 * thin.thickness_mm:.1f} µm")
     ax.legend(loc="upper right", fontsize=8)

@@ -37,17 +37,25 @@ def vtu_cells(connectivity: np.ndarray, vtk_cell_type: int) -> str:
             + vtk_array(np.full(n, vtk_cell_type), "UInt8", "types") + "\n</Cells>\n")
 
 
-def truss_vtu(nodes: np.ndarray, displacement: np.ndarray, pairs: np.ndarray, kind: np.ndarray,
-              stretch: np.ndarray, force: np.ndarray) -> str:
-    """The trusswork as a VTK unstructured grid of lines, reference points with the
-    displacement as point data (use ParaView's Warp By Vector)."""
-    return (VTU_HEADER + f'<UnstructuredGrid><Piece NumberOfPoints="{len(nodes)}" NumberOfCells="{len(pairs)}">\n'
-            f"<Points>{vtk_array(nodes, 'Float64', components=3)}</Points>\n"
-            + vtu_cells(np.asarray(pairs), 3)
-            + '<PointData Vectors="displacement">' + vtk_array(displacement, "Float64", "displacement", 3)
-            + '</PointData>\n<CellData Scalars="stretch">\n'
-            + vtk_array(stretch, "Float64", "stretch") + "\n" + vtk_array(force, "Float64", "force_N") + "\n"
-            + vtk_array(kind, "Int32", "kind") + "\n</CellData>\n</Piece></UnstructuredGrid></VTKFile>\n")
+class TrussVTU:
+    """The trusswork of every level as a VTK unstructured grid of lines: reference points with
+    the displacement as point data (use ParaView's Warp By Vector). The points, cells and kinds
+    are the same at every level, so they are encoded once."""
+
+    def __init__(self, nodes: np.ndarray, pairs: np.ndarray, kind: np.ndarray):
+        self.head = (VTU_HEADER + f'<UnstructuredGrid><Piece NumberOfPoints="{len(nodes)}" '
+                     f'NumberOfCells="{len(pairs)}">\n'
+                     f"<Points>{vtk_array(nodes, 'Float64', components=3)}</Points>\n"
+                     + vtu_cells(np.asarray(pairs), 3))
+        self.tail = (vtk_array(kind, "Int32", "kind") + "\n</CellData>\n</Piece></UnstructuredGrid>"
+                     "</VTKFile>\n")
+
+    def __call__(self, displacement: np.ndarray, stretch: np.ndarray, force: np.ndarray) -> str:
+        return (self.head + '<PointData Vectors="displacement">'
+                + vtk_array(displacement, "Float64", "displacement", 3)
+                + '</PointData>\n<CellData Scalars="stretch">\n'
+                + vtk_array(stretch, "Float64", "stretch") + "\n" + vtk_array(force, "Float64", "force_N")
+                + "\n" + self.tail)
 
 
 def pvd(entries: list[tuple[float, str]]) -> str:

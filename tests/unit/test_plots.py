@@ -1,0 +1,68 @@
+"""The run's figures on kept Figures (results/plots.py): a redraw on a Figure that drew another
+figure before gives the same pixels as a first draw, for every kept layout."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from cornea_fenicsx.analysis import optics
+from cornea_fenicsx.analysis.pachymetry import thickness_map
+from cornea_fenicsx.geometry.biconic import CorneaGeometry
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid
+from cornea_fenicsx.results import plots
+
+GRID = build_grid(CorneaGeometry(), MeshParameters(26, 3, "quarter"))
+# the anterior surface bulges off-centre and the posterior stays: power and thickness both change
+BULGE = np.outer(0.05 * GRID.node_ijs[:, 2] / GRID.params.n_layers
+                 * np.exp(-np.sum((GRID.nodes[:, :2] - [0.5, 1.0]) ** 2, axis=1)), [0.0, 0.0, 1.0])
+STEPS = [{"iop_mmHg": p, "apex_displacement_mm": 0.01 * p ** 0.8} for p in (5.0, 10.0, 15.0)]
+PATH = [{**s, "stable": k != 1} for k, s in enumerate(STEPS)]
+
+
+def _power_map(grid, displacement, kind):
+    positions = grid.nodes if displacement is None else grid.nodes + displacement
+    surface = optics.fit_anterior_surface(optics.anterior_points(grid, positions))
+    return optics.power_map(surface, kind, diameter_mm=8.0, n_samples=61)
+
+
+FIGURES = {  # two figures per kept layout, which differ in data, colours, legends and titles
+    "map": [lambda p: plots.plot_power_map(p, _power_map(GRID, None, "axial"), "axial"),
+            lambda p: plots.plot_thickness_map(p, thickness_map(GRID, GRID.nodes + BULGE), "thickness", 9.0),
+            lambda p: plots.plot_power_map(p, _power_map(GRID, BULGE, "tangential"), "tangential", (0.1, 0.2))],
+    "iop_apex": [lambda p: plots.plot_iop_apex(p, STEPS, "ramp"),
+                 lambda p: plots.plot_iop_apex(p, PATH, "path", [{"iop_mmHg": 10.0, "apex_displacement_mm": 0.063}])],
+    "si_profile": [lambda p: plots.plot_si_profile(p, GRID, BULGE, 15.0),
+                   lambda p: plots.plot_si_profile(p, GRID, 2 * BULGE, 30.0)],
+}
+
+
+def _pixels(path):
+    with Image.open(path) as image:
+        return np.asarray(image.convert("RGB"))
+
+
+@pytest.mark.parametrize("layout", sorted(FIGURES))
+def test_a_kept_figure_redraws_as_a_new_one(layout, tmp_path):
+    first = {}
+    for k, draw in enumerate(FIGURES[layout]):
+        plots._KEPT.clear()  # a new Figure: the reference
+        draw(tmp_path / f"first{k}.png")
+        first[k] = _pixels(tmp_path / f"first{k}.png")
+    plots._KEPT.clear()
+    order = list(range(len(FIGURES[layout])))
+    for k in order[::-1] + order:  # each drawn after the others, on the kept Figure
+        draw = FIGURES[layout][k]
+        draw(tmp_path / "again.png")
+        assert np.array_equal(_pixels(tmp_path / "again.png"), first[k]), (layout, k)
+    assert len(plots._KEPT) == 1
+
+
+def test_warm_up_writes_nothing_and_keeps_every_layout(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    plots._KEPT.clear()
+    plots.warm_up()
+    assert set(plots._KEPT) == set(FIGURES) and not list(tmp_path.iterdir())
+    FIGURES["iop_apex"][0](tmp_path / "after.png")  # a warmed layout draws as a new one
+    plots._KEPT.clear()
+    FIGURES["iop_apex"][0](tmp_path / "new.png")
+    assert np.array_equal(_pixels(tmp_path / "after.png"), _pixels(tmp_path / "new.png"))
