@@ -39,6 +39,10 @@ def test_the_whole_cornea_field_equals_the_full_model(small_model, tmp_path_fact
     try:
         writer.write(10.0, u_part)
         shown = _in_grid_order(writer.whole.u, writer.whole.node_of_dof, len(whole.nodes), comm)
+        # the whole cornea's mesh (made without gmsh) has the grid's nodes where its dofs say
+        V = writer.whole.u.function_space
+        np.testing.assert_allclose(V.tabulate_dof_coordinates(), whole.nodes[writer.whole.node_of_dof],
+                                   rtol=0, atol=1e-12)
     finally:
         writer.close()
     assert not np.isnan(shown).any()

@@ -120,6 +120,24 @@ def create(geometry: CorneaGeometry, params: MeshParameters, comm=None,
                       node_grid_index, path)
 
 
+def display_mesh(geometry: CorneaGeometry, grid: StructuredGrid, comm) -> CorneaMesh:
+    """The grid's hexahedra as a dolfinx mesh made directly, without gmsh, tags or a cache file:
+    to show fields on a grid that is not solved (the whole cornea of a reduced model), where
+    reading a .msh through gmsh took as long as ten levels' fields."""
+    import basix.ufl
+    import dolfinx.mesh
+    from dolfinx.io.gmsh import cell_perm_array
+
+    perm = cell_perm_array(dolfinx.mesh.CellType.hexahedron, 8)  # grid (gmsh) -> dolfinx order
+    root = comm.rank == 0
+    cells = grid.hexes[:, perm] if root else np.empty((0, 8), dtype=np.int64)
+    x = grid.nodes if root else np.empty((0, 3))
+    element = basix.ufl.element("Lagrange", "hexahedron", 1, shape=(3,))
+    msh = dolfinx.mesh.create_mesh(comm, cells.astype(np.int64), element, x)
+    node_grid_index = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
+    return CorneaMesh(geometry, grid.params, grid, msh, None, None, node_grid_index, None)
+
+
 def with_nodes(cmesh: CorneaMesh, nodes: np.ndarray) -> CorneaMesh:
     """The same dolfinx mesh, its node coordinates overwritten in place by `nodes` (every grid
     node, grid order, on every rank): no remeshing. Forms read the geometry at assembly time,

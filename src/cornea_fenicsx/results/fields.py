@@ -16,7 +16,7 @@ import dolfinx.io
 
 from ..fem.dofmap import GridDofMap
 from ..fem.forms import damage_field
-from ..fem.mesh import create, with_nodes
+from ..fem.mesh import display_mesh
 from ..microstructure.trusswork import build_trusswork
 from .files import atomic_write_text
 from .mirror import mirror_truss_map, mirror_vectors
@@ -28,7 +28,7 @@ class _WholeCornea:
 
     def __init__(self, model, geometry, grid):
         self.part, self.grid, self.comm = model.cmesh.grid, grid, model.cmesh.comm
-        cmesh = with_nodes(create(geometry, grid.params, self.comm), grid.nodes)
+        cmesh = display_mesh(geometry, grid, self.comm)
         V = dolfinx.fem.functionspace(cmesh.mesh, ("Lagrange", 1, (3,)))
         self.u = dolfinx.fem.Function(V, name="displacement")
         self.damage = damage_field(cmesh, 1, model.damage)
@@ -71,6 +71,11 @@ class FieldWriter:
             functions = [model.u, model.damage_function()]
         self.vtx = dolfinx.io.VTXWriter(comm, self.tmp / "displacement.bp", functions, engine="BP4")
 
+    @property
+    def grid(self):
+        """The grid the fields are shown on: the whole cornea's, or the part solved."""
+        return self.whole.grid if self.whole is not None else self.model.cmesh.grid
+
     def write(self, iop_mmHg: float, displacement) -> None:
         """The level's fields; `displacement`: the part's, in grid order, on rank 0."""
         if not self.enabled:
@@ -93,7 +98,9 @@ class FieldWriter:
         atomic_write_text(self.tmp / name, self.truss_vtu(displacement, stretch, force))
         self.entries.append((iop_mmHg, name))
 
-    def close(self) -> None:
+    def close(self, anterior_state=None) -> None:
+        """Write the collection and the anterior surface of the last level, and move the fields
+        to DIR/fields. anterior_state: that level's `anterior_state` on `self.grid`, if known."""
         if not self.enabled:
             return
         self.vtx.close()
@@ -102,8 +109,8 @@ class FieldWriter:
             if self.entries:
                 atomic_write_text(self.tmp / "trusses.pvd", pvd(self.entries))
             if self.last_displacement is not None:
-                grid = self.whole.grid if self.whole is not None else self.model.cmesh.grid
-                write_anterior_surface(self.tmp / "anterior_surface.vtu", grid, self.last_displacement)
+                write_anterior_surface(self.tmp / "anterior_surface.vtu", self.grid, self.last_displacement,
+                                       anterior_state)
             shutil.rmtree(self.final, ignore_errors=True)
             self.tmp.rename(self.final)
         comm.barrier()

@@ -63,11 +63,12 @@ def pvd(entries: list[tuple[float, str]]) -> str:
     return f'<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n<Collection>\n{rows}\n</Collection>\n</VTKFile>\n'
 
 
-def anterior_surface_vtu(grid, displacement) -> str:
+def anterior_surface_vtu(grid, displacement, state=None) -> str:
     """The anterior surface (quads on the reference nodes, displacement as point data) with the
-    axial and tangential power and the column thickness of the last level at its nodes."""
+    axial and tangential power and the column thickness of the last level at its nodes. state:
+    `anterior_state` of the grid at this displacement, if the caller has it."""
     positions = grid.nodes + displacement
-    surf, thick = anterior_state(grid, displacement, grid.params.symmetry)
+    surf, thick = state if state is not None else anterior_state(grid, displacement, grid.params.symmetry)
     quads = grid.facets["anterior"]
     ids = np.unique(quads)
     local = np.full(len(grid.nodes), -1)
@@ -88,5 +89,5 @@ def anterior_surface_vtu(grid, displacement) -> str:
             + "\n</PointData>\n</Piece></UnstructuredGrid></VTKFile>\n")
 
 
-def write_anterior_surface(path: Path, grid, displacement) -> None:
-    atomic_write_text(path, anterior_surface_vtu(grid, displacement))
+def write_anterior_surface(path: Path, grid, displacement, state=None) -> None:
+    atomic_write_text(path, anterior_surface_vtu(grid, displacement, state))

@@ -169,8 +169,16 @@ class Job:
             # the levels' outputs are timed inside the ramp (on_level): the rest is the solve
             self.timings["solve_s"] += time.perf_counter() - t0 - (self.timings["outputs_s"] - outputs_before)
         with self._timed("outputs_s"):
-            self.fields.close()
+            self.fields.close(self._final_anterior_state())
         return failure, interrupted
+
+    def _final_anterior_state(self):
+        """The last level's anterior state if it was analysed on the grid the fields show (rank 0;
+        the fields' anterior surface reuses it), else None."""
+        if self._final is None:
+            return None
+        grid, _, state = self._final
+        return state if isinstance(state, tuple) and grid is self.fields.grid else None
 
     def _follow(self, model, solver, levels, start_iop, increment, on_level) -> None:
         """Through the levels by load stepping, or along the path by arc length."""
