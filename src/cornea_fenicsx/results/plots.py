@@ -37,13 +37,11 @@ def figure(size_in, rect=None):
 _KEPT: dict[str, tuple] = {}
 _LAYOUTS = {"map": ((5.5, 4.6), (_MAP_AXES, _MAP_COLORBAR)), "iop_apex": ((5, 4), (_PLOT_AXES,)),
             "si_profile": ((7, 3.2), ((0.10, 0.15, 0.86, 0.74),))}
-_COLORBAR = "colorbar"  # the label of a layout's colour bar axes (the second of a map)
 
 
 def kept_figure(layout: str):
     """(fig, axes...) of a fixed layout: this process's kept Figure, emptied of what the last
-    figure drew on it (a colour bar's axes are cleared whole), or a new one on its own Agg
-    canvas, which keeps its renderer."""
+    figure drew on it, or a new one on its own Agg canvas, which keeps its renderer."""
     if layout in _KEPT:
         fig, *axes = _KEPT[layout]
         for ax in axes:
@@ -55,8 +53,7 @@ def kept_figure(layout: str):
     size_in, rects = _LAYOUTS[layout]
     fig = Figure(figsize=size_in, dpi=DPI)
     FigureCanvasAgg(fig)
-    axes = [fig.add_axes(r, label=_COLORBAR if k == 1 and layout == "map" else "") for k, r in enumerate(rects)]
-    _KEPT[layout] = kept = (fig, *axes)
+    _KEPT[layout] = kept = (fig, *[fig.add_axes(r) for r in rects])
     return kept
 
 
@@ -71,9 +68,6 @@ def warm_up() -> None:
 
 def _empty(ax) -> None:
     """Remove what was drawn on a kept axes and forget its data limits; keep its ticks."""
-    if ax.get_label() == _COLORBAR:
-        ax.clear()
-        return
     for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches, *ax.images]:
         artist.remove()
     if ax.legend_ is not None:
@@ -187,13 +181,22 @@ def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float)
     save_figure(fig, path, tight=False)
 
 
-def _colorbar(fig, cax, mappable, label: str) -> None:
-    """The map's colour bar on its axes `cax`, with at most 7 labelled ticks."""
+def _colorbar(cax, contours, label: str) -> None:
+    """The filled contours' colour bands as a bar on the map's kept axes `cax`, labelled on the
+    right with at most 7 ticks. Drawn here, not by matplotlib's Colorbar, which clears and
+    rebuilds its axes (and their ticks) at every figure."""
     from matplotlib.ticker import MaxNLocator
 
-    bar = fig.colorbar(mappable, cax=cax, label=label)
-    bar.locator = MaxNLocator(7)
-    bar.update_ticks()
+    levels = np.asarray(contours.levels, dtype=float)
+    cax.pcolormesh([0.0, 1.0], levels, np.asarray(contours.cvalues, dtype=float)[:, None],
+                   cmap=contours.cmap, norm=contours.norm)
+    cax.set_xlim(0.0, 1.0)
+    cax.set_ylim(levels[0], levels[-1])
+    cax.set_xticks([])
+    cax.yaxis.tick_right()
+    cax.yaxis.set_label_position("right")
+    cax.yaxis.set_major_locator(MaxNLocator(7))
+    cax.set_ylabel(label)
 
 
 def plot_power_map(path, power_map, title: str, marker=None) -> None:
@@ -207,7 +210,7 @@ def plot_power_map(path, power_map, title: str, marker=None) -> None:
         levels = np.array([lo - 0.5 * step, lo + 0.5 * step])
     fig, ax, cax = kept_figure("map")
     cs = ax.contourf(power_map.x_mm, power_map.y_mm, p, levels=levels, cmap="jet")
-    _colorbar(fig, cax, cs, f"{power_map.kind} power (D)")
+    _colorbar(cax, cs, f"{power_map.kind} power (D)")
     if marker is not None:
         ax.plot(*marker, "k+", ms=12, mew=2)
     finish_map(fig, ax, path, title)
@@ -220,7 +223,7 @@ def plot_thickness_map(path, pachymetry, title: str,
     t_um = 1000.0 * pachymetry.thickness_mm
     fig, ax, cax = kept_figure("map")
     cs = ax.contourf(pachymetry.x_mm, pachymetry.y_mm, t_um, levels=20, cmap="viridis")  # nice steps
-    _colorbar(fig, cax, cs, "thickness (µm)")
+    _colorbar(cax, cs, "thickness (µm)")
     thin = pachymetry.thinnest(zone_diameter_mm)
     ax.plot(thin.x_mm, thin.y_mm, "r+", ms=12, mew=2, label=f"thinnest {1000 * thin.thickness_mm:.1f} µm")
     ax.legend(loc="upper right", fontsize=8)
