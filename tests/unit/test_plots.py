@@ -66,3 +66,14 @@ def test_warm_up_writes_nothing_and_keeps_every_layout(tmp_path, monkeypatch):
     plots._KEPT.clear()
     FIGURES["iop_apex"][0](tmp_path / "new.png")
     assert np.array_equal(_pixels(tmp_path / "after.png"), _pixels(tmp_path / "new.png"))
+
+
+def test_png_bytes_decode_to_the_image(tmp_path):
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 256, size=(37, 53, 3), dtype=np.uint8)
+    rgb[10:20] = 255  # flat rows, as in a figure
+    path = tmp_path / "x.png"
+    path.write_bytes(plots.png_bytes(rgb, "test"))
+    with Image.open(path) as image:
+        assert image.mode == "RGB" and image.info["Software"] == "test"
+        assert np.array_equal(np.asarray(image), rgb)

@@ -343,10 +343,10 @@ class Job:
 
     def _map_jobs(self, label: str, state) -> list:
         """The plot jobs of a clinical state's maps (none for a fit's error), with their costs
-        relative to a line plot's (measured: a power map ~0.07 s, pachymetry ~0.064 s)."""
+        relative to a line plot's (measured: a power map ~0.06 s, pachymetry ~0.05 s, a line plot ~0.036 s)."""
         if not isinstance(state, tuple):
             return []
-        cost = {"axial": 2.0, "tangential": 2.0, "pachymetry": 1.7}
+        cost = {"axial": 1.6, "tangential": 1.7, "pachymetry": 1.4}
         return [("plot_clinical_map", (self.outdir, label, state, kind), cost[kind]) for kind in CLINICAL_MAPS]
 
     def _clinical_state(self, displacement):
