@@ -65,6 +65,16 @@ def test_a_worker_is_no_mpi_process():
     assert out.stdout.strip() == "[]"
 
 
+def test_jobs_are_shared_out_with_the_least_largest_share():
+    # a run's last figures (costs of the maps and line plots): the longest-first rule would
+    # give 3.7 + 3.0; the best split is 3.4 + 3.3
+    jobs = [("map", (kind,), c) for kind, c in (("axial", 1.6), ("tangential", 1.7), ("pachymetry", 1.4))]
+    jobs += [("line", (k,), 1.0) for k in range(2)]
+    parts = share_out(jobs, 2)
+    assert sorted(round(sum(j[2] for j in part), 6) for part in parts) == [3.3, 3.4]
+    assert sorted(j for part in parts for j in part) == sorted(jobs)
+
+
 def test_jobs_are_shared_out_by_cost_longest_first():
     jobs = [("map", (k,), 2.0) for k in range(3)] + [("line", (k,), 1.0) for k in range(2)]
     parts = share_out(jobs, 2)

@@ -141,14 +141,24 @@ def _draw(function: str, args) -> None:
 
 
 def share_out(jobs: list, parallel: int) -> list[list]:
-    """The jobs in `parallel` lists of about equal total cost (longest first, each to the
-    least loaded list), each list in the jobs' own order."""
-    loads, lists = [0.0] * parallel, [[] for _ in range(parallel)]
-    for k in sorted(range(len(jobs)), key=lambda k: -jobs[k][2]):
-        target = loads.index(min(loads))
-        loads[target] += jobs[k][2]
-        lists[target].append(k)
-    return [[jobs[k] for k in sorted(part)] for part in lists if part]
+    """The jobs in at most `parallel` lists whose largest total cost is the least possible (all
+    ways tried for a run's few figures; beyond that, longest first, each to the least loaded
+    list), each list in the jobs' own order, none empty."""
+    import itertools
+
+    parallel = max(1, min(parallel, len(jobs)))
+    costs = [job[2] for job in jobs]
+    if parallel ** len(jobs) <= 256:
+        def load(owners):
+            return max(sum(c for c, o in zip(costs, owners) if o == k) for k in range(parallel))
+        owners = min(itertools.product(range(parallel), repeat=len(jobs)), key=load)
+    else:
+        loads, owners = [0.0] * parallel, [0] * len(jobs)
+        for k in sorted(range(len(jobs)), key=lambda k: -costs[k]):
+            owners[k] = loads.index(min(loads))
+            loads[owners[k]] += costs[k]
+    lists = [[job for job, o in zip(jobs, owners) if o == k] for k in range(parallel)]
+    return [part for part in lists if part]
 
 
 def _draw_batch(parallel: int, jobs: list) -> None:
