@@ -17,20 +17,14 @@ def test_eisenstat_walker_sets_the_forcing_term_only_for_the_iterative_solver():
 
 
 def _solve(small_model, tolerance):
+    """The apex and the Krylov iterations of the ramp, as the steps report them."""
     model = small_model(n_meridian=8, symmetry="quarter")
-    krylov = 0
     with NewtonSolver(model, NewtonOptions(linear_solver="gmres-gamg", linear_tolerance=tolerance)) as solver:
-        step = solver.solve_step
-
-        def counted():
-            nonlocal krylov
-            result = step()
-            krylov += solver.snes.getLinearSolveIterations()
-            return result
-
-        solver.solve_step = counted
-        ramp([5.0, 10.0, 15.0], model.set_iop_mmHg, solver)
-    return model.apex_displacement_mm(), krylov
+        records = ramp([5.0, 10.0, 15.0], model.set_iop_mmHg, solver)
+    krylov = [e["linear_iterations"] for rec in records for e in rec.extra]
+    assert len(krylov) == sum(rec.substeps for rec in records)  # every converged sub-step reports
+    assert all(sum(e["linear_iterations"] for e in rec.extra) >= rec.iterations for rec in records)
+    return model.apex_displacement_mm(), sum(krylov)
 
 
 def test_inexact_newton_reaches_the_same_equilibrium_with_fewer_krylov_iterations(small_model):

@@ -98,11 +98,19 @@ class NewtonSolver:
         if reason > 0 and all(np.isfinite(history)):
             self.model.set_state(self.x)
             self.predictor.accept(self.x)
-            return StepResult(True, self.snes.getIterationNumber(), snes_reason_name(reason), history)
+            return StepResult(True, self.snes.getIterationNumber(), snes_reason_name(reason), history,
+                              self._linear_report())
         why = snes_reason_name(reason)
         if reason == PETSc.SNES.ConvergedReason.DIVERGED_DTOL and self._why:
             why = f"{why} ({self._why})"
         return self._failed(why, history)
+
+    def _linear_report(self) -> dict:
+        """An iterative linear solver's Krylov iterations in this step (summed over its Newton
+        iterations; summary.json steps[].solver); nothing for a direct solver (one each)."""
+        if self.options.linear_solver != "gmres-gamg":
+            return {}
+        return {"linear_iterations": int(self.snes.getLinearSolveIterations())}
 
     def _failed(self, reason, history=()):
         # the callbacks overwrote model.u with trial states: restore the last converged one
