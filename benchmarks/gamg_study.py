@@ -3,7 +3,7 @@ PETSc options, healthy quarter model, one level to 15 mmHg, outputs off.
 
 Each configuration adds PETSc options (`solver.newton.petsc_options`) to the shipped
 `linear_solver = "gmres-gamg"` (GMRES(100), GAMG with the rigid-body near-nullspace, Chebyshev +
-SOR level smoothers, ksp_rtol 1e-10). Printed and merged into benchmarks/out/gamg_study.csv:
+SOR level smoothers, ksp_rtol 1e-3). Printed and merged into benchmarks/out/gamg_study.csv:
 wall time, Newton and Krylov iterations, Krylov iterations per Newton iteration, peak memory and
 the apex (every configuration must reach the same equilibrium).
 
@@ -23,7 +23,8 @@ from _runner import ROOT, merge_csv, run_cornea, warm_meshes  # noqa: E402
 OUT = ROOT / "benchmarks" / "out"
 SCENE = ROOT / "demos" / "healthy-inflation.toml"
 CONFIGS = {
-    "base": {},
+    "base": {},  # the shipped defaults (ksp_rtol = solver.newton.linear_rtol, 1e-3)
+    "rtol-1e-10": {"ksp_rtol": 1e-10},  # the default before this study
     "rtol-1e-6": {"ksp_rtol": 1e-6},
     "rtol-1e-4": {"ksp_rtol": 1e-4},
     "rtol-1e-3": {"ksp_rtol": 1e-3},

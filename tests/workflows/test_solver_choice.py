@@ -1,10 +1,11 @@
-"""`solver.newton.linear_solver = "auto"` (the default): the direct solver where its predicted
-peak fits the machine's memory, GMRES + GAMG where only that fits (workflows/memory.py's model,
-not timings); a scene that names a solver keeps it."""
+"""`solver.newton.linear_solver = "auto"` (the default): the direct solver up to the stated size
+where its predicted peak fits the machine's memory, GMRES + GAMG beyond that size or where only
+it fits (workflows/memory.py's model, not timings); a scene that names a solver keeps it."""
 
 import pytest
 
 from cornea_fenicsx.solvers.newton_options import NewtonOptions
+from cornea_fenicsx.workflows import memory
 from cornea_fenicsx.workflows.memory import GIB, LIMIT_ENV, choose_linear_solver, scene_estimate
 
 BIG = "[mesh]\nn_meridian = 120\nn_layers = 5\nsymmetry = \"quarter\"\n"
@@ -48,3 +49,25 @@ def test_the_run_records_its_choice(scene_factory, tmp_path):
     if MPI.COMM_WORLD.rank == 0:
         assert summary["linear_solver"]["chosen"] == "direct"
         assert summary["scene"]["solver"]["newton"]["linear_solver"] == "auto"
+
+
+@pytest.mark.parametrize("n_meridian", [8, 26])
+def test_auto_turns_iterative_above_the_stated_size(scene_factory, monkeypatch, n_meridian):
+    """The switch is at ITERATIVE_ABOVE_DOFS dofs of the part solved: moved to just below and
+    just above a small mesh's predicted size, it flips the choice there."""
+    monkeypatch.setenv(LIMIT_ENV, "inf")
+    _, scene = scene_factory(f'[mesh]\nn_meridian = {n_meridian}\nsymmetry = "quarter"\n')
+    dofs = scene_estimate(scene, 1, "lu")[1].dofs
+    assert choose_linear_solver(scene).linear_solver == "direct"  # small: below the shipped size
+    monkeypatch.setattr(memory, "ITERATIVE_ABOVE_DOFS", dofs)
+    assert choose_linear_solver(scene).linear_solver == "direct"
+    monkeypatch.setattr(memory, "ITERATIVE_ABOVE_DOFS", dofs - 1)
+    choice = choose_linear_solver(scene)
+    assert choice.linear_solver == "gmres-gamg" and f"{dofs:,} dofs" in choice.why
+
+
+def test_auto_is_iterative_at_a_quarter_million_dofs(scene_factory, monkeypatch):
+    monkeypatch.setenv(LIMIT_ENV, "inf")
+    _, scene = scene_factory('[mesh]\nn_meridian = 236\nn_layers = 5\nsymmetry = "quarter"\n')
+    assert scene_estimate(scene, 1, "lu")[1].dofs == 254_898
+    assert choose_linear_solver(scene).linear_solver == "gmres-gamg"

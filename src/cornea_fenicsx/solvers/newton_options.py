@@ -13,7 +13,10 @@ Linear solvers (all direct ones MUMPS):
   smoothers are Chebyshev + SOR (PETSc's default Jacobi took 3x the Krylov iterations and 2x
   the time, docs/performance.md). Its
   tolerance per Newton iteration follows `linear_tolerance`: "fixed" (default) solves every
-  system to ksp_rtol = 1e-10; "eisenstat-walker" ties it to the nonlinear residual's decrease
+  system to ksp_rtol = `linear_rtol` (default 1e-3: Newton's own tolerance, not the linear
+  solves', sets the answer; 1e-3 was the fastest of 1e-10 ... 1e-1 at 17k-263k dofs, 1.3x
+  faster than LU at 263k, docs/performance.md); "eisenstat-walker" ties it to the nonlinear
+  residual's decrease
   (PETSc -snes_ksp_ew, version 1, with rtol0 = 0.01 and rtolmax = 0.1: PETSc's 0.3 and 0.9
   gave directions the line search could not use from the unloaded cornea). Newton's final
   accuracy is unchanged; whether it pays depends on the mesh (docs/performance.md: 3.5x fewer
@@ -54,12 +57,15 @@ class NewtonOptions:
     linear_solver: str = "direct"
     line_search: str = "bt"
     linear_tolerance: str = "fixed"
+    linear_rtol: float = 1e-3          # the iterative solver's relative tolerance ("fixed")
     petsc_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         for name in ("rtol", "atol"):
             v = getattr(self, name)
             require_number(v, name, f"must be a number in [0, 1) (got {v!r})", 0, 1, hi_open=True)
+        require_number(self.linear_rtol, "linear_rtol", f"must be a number in (0, 1) (got {self.linear_rtol!r})",
+                       0, 1, lo_open=True, hi_open=True)
         for name in ("max_iterations", "stagnation_window", "jacobian_lag"):
             v = getattr(self, name)
             require_integer(v, name, f"must be an integer >= 1 (got {v!r})", 1)
@@ -95,7 +101,7 @@ class NewtonOptions:
             opts.update({"ksp_type": "preonly", "pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps",
                          "mat_mumps_icntl_7": 5})
         else:
-            opts.update({"ksp_type": "gmres", "ksp_rtol": 1e-10, "ksp_max_it": 3000,
+            opts.update({"ksp_type": "gmres", "ksp_rtol": self.linear_rtol, "ksp_max_it": 3000,
                          "ksp_gmres_restart": 100, "pc_type": "gamg", "mg_levels_pc_type": "sor"})
             if self.linear_tolerance == "eisenstat-walker":
                 opts.update({"snes_ksp_ew": None, "snes_ksp_ew_rtol0": 0.01, "snes_ksp_ew_rtolmax": 0.1})

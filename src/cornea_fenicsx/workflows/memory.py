@@ -44,6 +44,10 @@ PER_DOF = {                  # bytes per dof (LU: without its fill)
 LU_FILL = 38.0               # bytes per dof per b sqrt(m), MUMPS
 PER_TRUSS = 1.0e3            # bytes per truss of 'coupled' (16 per cell counted)
 RANK_DUPLICATION = 0.10      # ghosts and halo copies under MPI (docs/performance.md: 1 vs 2 ranks)
+# Beyond this many dofs (of the part solved) GMRES + GAMG solves faster than the direct solver:
+# the crossing of the two solve-time power laws fitted by benchmarks/scale.py (1 rank, one
+# level to 15 mmHg, docs/performance.md), rounded
+ITERATIVE_ABOVE_DOFS = 100_000
 GRID_BASE = 0.1 * GIB        # `cornea mesh` / `cornea export`: python + numpy (measured 0.12 GiB)
 GRID_PER_CELL = 2.9e3        # bytes per hexahedron: nodes, hexes, facets, trusses, quality (2.5e3 measured)
 
@@ -105,21 +109,25 @@ class SolverChoice:
 
 def choose_linear_solver(scene, comm=None) -> SolverChoice:
     """Newton's linear solver for `scene` on this machine: a named one is kept; 'auto' takes the
-    direct solver where its predicted peak fits the memory available (direct was the faster at
-    every size measured where it fits: docs/performance.md), else GMRES + GAMG. Under MPI the
-    machine with the least room decides, on every rank alike."""
+    direct solver up to ITERATIVE_ABOVE_DOFS dofs where its predicted peak fits the memory
+    available, else GMRES + GAMG (the faster beyond that size, and the one that fits). Under MPI
+    the machine with the least room decides, on every rank alike."""
     named = scene.solver.newton.linear_solver
     if scene.solver.method != "newton" or named != "auto":
         return SolverChoice(named, "named in the scene")
     local, ranks = _node_share(comm)
-    direct, _ = scene_estimate(scene, ranks, "lu")
+    direct, size = scene_estimate(scene, ranks, "lu")
     need, limit = direct * local / ranks, available_bytes()
     if comm is not None and comm.size > 1:
         _, need, limit = max(comm.allgather((need / limit if limit > 0 else math.inf, need, limit)))
-    if need <= limit:
-        return SolverChoice("direct", f"auto: the direct solver's ~{gib_text(need)} GiB fits ({_limit_text(limit)} GiB)")
-    return SolverChoice("gmres-gamg", f"auto: the direct solver would need ~{gib_text(need)} GiB "
-                        f"of {_limit_text(limit)} GiB")
+    if need > limit:
+        return SolverChoice("gmres-gamg", f"auto: the direct solver would need ~{gib_text(need)} GiB "
+                            f"of {_limit_text(limit)} GiB")
+    if size.dofs > ITERATIVE_ABOVE_DOFS:
+        return SolverChoice("gmres-gamg", f"auto: {size.dofs:,} dofs, above the {ITERATIVE_ABOVE_DOFS:,} "
+                            "beyond which GMRES + GAMG is the faster (docs/performance.md)")
+    return SolverChoice("direct", f"auto: {size.dofs:,} dofs, and the direct solver's ~{gib_text(need)} GiB "
+                        f"fits ({_limit_text(limit)} GiB)")
 
 
 def estimate_bytes(size: MeshSize, element: str = "q1", solver: str = "lu", ranks: int = 1) -> float:
