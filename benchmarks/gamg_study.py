@@ -37,6 +37,7 @@ CONFIGS = {
     "threshold-0.01": {"pc_gamg_threshold": 0.01},
     "unsmoothed": {"pc_gamg_agg_nsmooths": 0},
     "no-aggressive": {"pc_gamg_aggressive_coarsening": 0},
+    "aggressive-2": {"pc_gamg_aggressive_coarsening": 2},
     "smooth-1": {"mg_levels_ksp_max_it": 1},
     "smooth-3": {"mg_levels_ksp_max_it": 3},
     "lag-pc-2": {"snes_lag_preconditioner": 2, "snes_lag_preconditioner_persists": "false"},

@@ -160,7 +160,9 @@ class TrussAssembler:
         """The 6x6 tangents in COO order, zero in Dirichlet rows and columns (after the first
         `add_tangent`, which sets the pattern)."""
         _, K, _, _ = self._evaluate(u_local, want_tangent=True)
-        return K.reshape(-1) * self._keep
+        values = K.reshape(-1)
+        values *= self._keep  # in place: at 1M dofs the values are 130 MB a rank
+        return values
 
     def close(self) -> None:
         """Destroy the COO matrix of the tangent (built at the first `add_tangent`)."""
