@@ -12,7 +12,7 @@ are printed and drawn in docs/figures/scale.png:
 
 and the crossover N* where the two solvers' time fits meet (workflows/memory.py's "auto" uses it).
 
-    python benchmarks/scale.py [--only lu gmres-gamg speedup] [--max-dofs N] [--plot-only] [--quick]
+    python benchmarks/scale.py [--only lu gmres-gamg speedup] [--sizes N_M ...] [--max-dofs N] [--plot-only] [--quick]
 """
 
 from __future__ import annotations
@@ -154,13 +154,14 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--only", nargs="+", choices=["lu", "gmres-gamg", "speedup"], default=["lu", "gmres-gamg", "speedup"])
     p.add_argument("--max-dofs", type=float, default=math.inf, help="skip the cases above this size")
+    p.add_argument("--sizes", nargs="+", type=int, default=list(SIZES), help="N_M values to run (of SIZES)")
     p.add_argument("--plot-only", action="store_true", help="chart and fits of benchmarks/out/scale.csv")
     p.add_argument("--quick", action="store_true", help="up to 35k dofs (a smoke test of the script)")
     args = p.parse_args(argv)
     path = OUT / "scale.csv"
     rows = list(csv.DictReader(path.open())) if path.exists() else []
     if not args.plot_only:
-        todo = cases(args.only, 35_000 if args.quick else args.max_dofs)
+        todo = [c for c in cases(args.only, 35_000 if args.quick else args.max_dofs) if c[1] in args.sizes]
         warm_meshes(sorted({(str(SCENE), n, N_LAYERS, "quarter") for _, n, _ in todo}))
         OUT.mkdir(parents=True, exist_ok=True)
         new = []

@@ -8,7 +8,10 @@ are therefore local (owned or ghost) on that rank.
 Tangent: the 6x6 blocks go into a separate PETSc matrix with COO preallocation (global
 indices), then `J.axpy(1, T, SUBSET_NONZERO_PATTERN)` — every truss joins two nodes of one
 hexahedron, so its entries lie inside the Q1 sparsity. Entries in Dirichlet rows or columns
-are zeroed in the COO values, leaving dolfinx's unit diagonal there untouched.
+are zeroed in the values, leaving dolfinx's unit diagonal there untouched. Above
+DIRECT_INSERTION_ABOVE trusses on a rank the blocks are added into J directly instead
+(MatSetValuesLocal per block): ~5x slower to insert, but without T and PETSc's COO maps, which
+held ~20 % of a 255k-dof GMRES + GAMG run's peak memory (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -21,6 +24,9 @@ from ..constitutive.materials import Materials
 from ..microstructure.truss import truss_energy, truss_forces_and_tangents
 from ..microstructure.trusswork import COLLAGEN, Trusswork
 from .dofmap import GridDofMap, owned_grid_cells
+
+
+DIRECT_INSERTION_ABOVE = 250_000  # trusses on a rank (~100k dofs of the quarter model): beyond, memory first
 
 
 class TrussAssembler:
@@ -42,7 +48,8 @@ class TrussAssembler:
         self.collagen = trusswork.kind[sel] == COLLAGEN
         self.laws = laws
         self.V = V
-        self._coo = None
+        self._coo = self._keep = None
+        self.insert_directly = len(self.L) > DIRECT_INSERTION_ABOVE
         bs = V.dofmap.index_map_bs
         self._flat = (bs * self.dofs[:, :, None] + np.arange(3)).reshape(-1, 6)  # (t, 6)
         self._setup_fast_residual()
@@ -127,17 +134,22 @@ class TrussAssembler:
         return stretch, force
 
     # -- tangent -----------------------------------------------------------------------------
-    def _setup_coo(self, J, bc_dofs_local: np.ndarray):
+    def _set_keep(self, bc_dofs_local: np.ndarray) -> None:
+        """Which of the COO-ordered 6x6 entries lie outside Dirichlet rows and columns."""
+        imap = self.V.dofmap.index_map
+        bs = self.V.dofmap.index_map_bs
+        is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
+        is_bc[bc_dofs_local] = True
+        fb = is_bc[self._flat]                                            # (t, 6)
+        self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1)
+
+    def _setup_coo(self, J) -> None:
         imap = self.V.dofmap.index_map
         bs = self.V.dofmap.index_map_bs
         glob_block = imap.local_to_global(self.dofs.ravel().astype(np.int32)).reshape(-1, 2)
         glob = (bs * glob_block[:, :, None] + np.arange(3)).reshape(-1, 6)
         rows = np.repeat(glob, 6, axis=1).ravel().astype(PETSc.IntType)
         cols = np.tile(glob, (1, 6)).ravel().astype(PETSc.IntType)
-        is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
-        is_bc[bc_dofs_local] = True
-        fb = is_bc[self._flat]                                            # (t, 6)
-        self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1)
         T = PETSc.Mat().create(comm=J.getComm())
         T.setSizes(J.getSizes(), bsize=1)
         T.setType(PETSc.Mat.Type.AIJ)
@@ -146,9 +158,17 @@ class TrussAssembler:
 
     def add_tangent(self, J, u_local: np.ndarray, bc_dofs_local: np.ndarray) -> None:
         """J += truss tangent, skipping Dirichlet rows and columns. J must be assembled."""
+        if self._keep is None:
+            self._set_keep(bc_dofs_local)
+        values = self.coo_values(u_local)
+        if self.insert_directly:
+            local = self._flat.astype(PETSc.IntType)  # (t, 6) local dofs: one 6x6 block a truss
+            J.setValuesLocalRCV(local, local, values.reshape(len(local), 36), addv=PETSc.InsertMode.ADD_VALUES)
+            J.assemble()
+            return
         if self._coo is None:
-            self._setup_coo(J, bc_dofs_local)
-        self._coo.setValuesCOO(self.coo_values(u_local), addv=PETSc.InsertMode.INSERT_VALUES)
+            self._setup_coo(J)
+        self._coo.setValuesCOO(values, addv=PETSc.InsertMode.INSERT_VALUES)
         J.axpy(1.0, self._coo, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
 
     @property
@@ -157,8 +177,8 @@ class TrussAssembler:
         return self._coo
 
     def coo_values(self, u_local: np.ndarray) -> np.ndarray:
-        """The 6x6 tangents in COO order, zero in Dirichlet rows and columns (after the first
-        `add_tangent`, which sets the pattern)."""
+        """The 6x6 tangents in COO order (truss by truss, row-major), zero in Dirichlet rows and
+        columns (after the first `add_tangent`, which sets the mask)."""
         _, K, _, _ = self._evaluate(u_local, want_tangent=True)
         values = K.reshape(-1)
         values *= self._keep  # in place: at 1M dofs the values are 130 MB a rank
