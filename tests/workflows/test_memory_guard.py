@@ -143,15 +143,17 @@ def test_too_large_a_scene_is_refused_with_estimate_and_limit(monkeypatch):
     huge = ["mesh.n_meridian=100000000", 'mesh.symmetry="full"']
     with pytest.raises(InputError, match=r"needs about [0-9.e+]+ GiB, more than the 64 GiB"):
         check(DEMO, huge)
-    monkeypatch.setenv(memory.LIMIT_ENV, "inf")
-    assert check(DEMO, huge).endswith("memory ~" + memory.gib_text(gib(100000000) * GIB) + " GiB)")
+    monkeypatch.setenv(memory.LIMIT_ENV, "inf")  # everything fits: 'auto' goes by size, to GMRES + GAMG
+    line = check(DEMO, huge)
+    assert "newton + gmres-gamg (auto: " in line
+    assert line.endswith("memory ~" + memory.gib_text(gib(100000000, solver="gmres-gamg") * GIB) + " GiB)")
 
 
 def test_check_line_gives_the_estimate(monkeypatch):
     monkeypatch.setenv(memory.LIMIT_ENV, "22.1")
     line = check(DEMO, [])
     assert line.startswith(f"{DEMO}: valid (coupled, N_M=26, N_L=3, symmetry auto -> quarter, newton + direct "
-                           "(auto: the direct solver's ~")
+                           "(auto: 2,352 dofs, and the direct solver's ~")
     assert line.endswith(" GiB of 22.1 GiB)")
     quarter = check(DEMO, ['mesh.symmetry="quarter"', 'solver.newton.linear_solver="gmres-gamg"'])
     assert float(quarter.split("memory ~")[1].split()[0]) < float(line.split("memory ~")[1].split()[0])
