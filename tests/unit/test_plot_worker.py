@@ -55,6 +55,22 @@ def test_abort_stops_the_worker(tmp_path):
     assert process.poll() is not None
 
 
+def test_a_dead_worker_does_not_kill_the_run():
+    """After dolfinx is loaded (PETSc resets SIGPIPE), jobs sent to a worker that has died raise
+    in close() instead of killing the process with SIGPIPE."""
+    code = ("import os, signal, time, cornea_fenicsx, dolfinx\n"
+            "from cornea_fenicsx.results.plot_worker import Plotter, PlotFailure\n"
+            "p = Plotter()\n"
+            "os.kill(p._worker.process.pid, signal.SIGKILL); p._worker.process.wait()\n"
+            "for k in range(50): p.submit('plot_iop_apex', '/nonexistent/x.png', [], 't')\n"
+            "time.sleep(0.2)\n"
+            "try:\n    p.close()\nexcept PlotFailure as err:\n    print('reported:', err)\n"
+            "print('alive')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip().endswith("alive"), (out.returncode, out.stderr[-500:])
+    assert "reported: a figure could not be drawn" in out.stdout
+
+
 def test_a_worker_is_no_mpi_process():
     """The worker's interpreter loads the figure code without the package's MPI bootstrap, so
     it never initialises MPI (and is safe to fork, and beside mpirun's ranks)."""

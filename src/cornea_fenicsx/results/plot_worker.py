@@ -46,6 +46,13 @@ class _Worker:
     """One worker interpreter and the thread that feeds its stdin."""
 
     def __init__(self):
+        # PETSc's initialisation (the first dolfinx import) sets SIGPIPE back to its default, so a
+        # write to a worker that has died would kill this process; Python's own default ignores
+        # it, and the writer thread then sees the BrokenPipeError it handles
+        try:
+            signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+        except ValueError:  # not the main thread: the disposition stays as it is
+            pass
         env = {**os.environ, WORKER_ENV: "1"}
         # its own session: a terminal's Ctrl-C (SIGINT to the whole foreground group) reaches the
         # run, which stops after its last converged level and still waits for the figures of it;
