@@ -18,10 +18,11 @@ def test_eisenstat_walker_sets_the_forcing_term_only_for_the_iterative_solver():
     assert NewtonOptions(linear_solver="gmres-gamg").to_petsc(True)["mg_levels_pc_type"] == "sor"
 
 
-def _solve(small_model, tolerance):
+def _solve(small_model, tolerance, linear_rtol=1e-3):
     """The apex and the Krylov iterations of the ramp, as the steps report them."""
     model = small_model(n_meridian=8, symmetry="quarter")
-    with NewtonSolver(model, NewtonOptions(linear_solver="gmres-gamg", linear_tolerance=tolerance)) as solver:
+    options = NewtonOptions(linear_solver="gmres-gamg", linear_tolerance=tolerance, linear_rtol=linear_rtol)
+    with NewtonSolver(model, options) as solver:
         records = ramp([5.0, 10.0, 15.0], model.set_iop_mmHg, solver)
     krylov = [e["linear_iterations"] for rec in records for e in rec.extra]
     assert len(krylov) == sum(rec.substeps for rec in records)  # every converged sub-step reports
@@ -30,7 +31,9 @@ def _solve(small_model, tolerance):
 
 
 def test_inexact_newton_reaches_the_same_equilibrium_with_fewer_krylov_iterations(small_model):
-    apex_fixed, krylov_fixed = _solve(small_model, "fixed")
+    """Against every linear system solved to 1e-10 (the default is a fixed 1e-3, which measured
+    faster than Eisenstat-Walker on the large meshes: docs/performance.md)."""
+    apex_fixed, krylov_fixed = _solve(small_model, "fixed", linear_rtol=1e-10)
     apex_ew, krylov_ew = _solve(small_model, "eisenstat-walker")
     assert apex_ew == pytest.approx(apex_fixed, rel=1e-9)
     print(f"Krylov iterations: fixed {krylov_fixed}, Eisenstat-Walker {krylov_ew}")
