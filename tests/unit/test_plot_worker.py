@@ -55,6 +55,7 @@ def test_abort_stops_the_worker(tmp_path):
     assert process.poll() is not None
 
 
+@pytest.mark.serial  # its interpreter initialises MPI: not from under mpirun's ranks
 def test_a_dead_worker_does_not_kill_the_run():
     """After dolfinx is loaded (PETSc resets SIGPIPE), jobs sent to a worker that has died raise
     in close() instead of killing the process with SIGPIPE."""
