@@ -22,8 +22,8 @@ Linear solvers (all direct ones MUMPS):
   accuracy is unchanged; whether it pays depends on the mesh (docs/performance.md: 3.5x fewer
   Krylov iterations at 26x3, more Newton and Krylov iterations at 52x5).
 - 'auto': the workflow's choice, made before the solver is built (workflows/memory.py): 'direct'
-  where its factor fits in memory (it is the faster wherever it fits), else 'gmres-gamg'. A
-  NewtonSolver is never given 'auto'.
+  up to 100k dofs where its factor fits in memory, else 'gmres-gamg' (the faster beyond that,
+  benchmarks/scale.py). A NewtonSolver is never given 'auto'.
 Any PETSc option can be added (scene `solver.newton.petsc_options`, or `--set`); each solver
 sets them under its own prefix (`petsc_options.py`), and they override the above.
 """
