@@ -135,13 +135,15 @@ class TrussAssembler:
 
     # -- tangent -----------------------------------------------------------------------------
     def _set_keep(self, bc_dofs_local: np.ndarray) -> None:
-        """Which of the COO-ordered 6x6 entries lie outside Dirichlet rows and columns."""
+        """Which of the COO-ordered 6x6 entries lie outside Dirichlet rows and columns, and each
+        truss's six local dofs (the rows and columns of its block)."""
         imap = self.V.dofmap.index_map
         bs = self.V.dofmap.index_map_bs
         is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
         is_bc[bc_dofs_local] = True
         fb = is_bc[self._flat]                                            # (t, 6)
         self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1)
+        self._local_rows = self._flat.astype(PETSc.IntType)  # (t, 6): one 6x6 block a truss
 
     def _setup_coo(self, J) -> None:
         imap = self.V.dofmap.index_map
@@ -162,8 +164,8 @@ class TrussAssembler:
             self._set_keep(bc_dofs_local)
         values = self.coo_values(u_local)
         if self.insert_directly:
-            local = self._flat.astype(PETSc.IntType)  # (t, 6) local dofs: one 6x6 block a truss
-            J.setValuesLocalRCV(local, local, values.reshape(len(local), 36), addv=PETSc.InsertMode.ADD_VALUES)
+            rows = self._local_rows
+            J.setValuesLocalRCV(rows, rows, values.reshape(len(rows), 36), addv=PETSc.InsertMode.ADD_VALUES)
             J.assemble()
             return
         if self._coo is None:

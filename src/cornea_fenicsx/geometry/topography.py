@@ -208,12 +208,16 @@ class FittedSurface:
         s, (sx, sy), (sxx, sxy, syy) = _biconic_sag_derivatives(cx, cy, p, x, y)
         rho = self.normalisation_radius_mm
         val = _MonomialSums(x / rho, y / rho, self.zernike_order + 1)
-        polys = self._poly
-        parts = {0: lambda: self.apex_z_mm - s + val(polys[0]),
-                 1: lambda: (-sx + val(polys[1]) / rho, -sy + val(polys[2]) / rho),
-                 2: lambda: (-sxx + val(polys[3]) / rho**2, -sxy + val(polys[4]) / rho**2,
-                             -syy + val(polys[5]) / rho**2)}
-        return tuple(parts[k]() for k in orders)
+        pz, pu, pv, puu, puv, pvv = self._poly
+        parts = []
+        for k in orders:
+            if k == 0:
+                parts.append(self.apex_z_mm - s + val(pz))
+            elif k == 1:
+                parts.append((-sx + val(pu) / rho, -sy + val(pv) / rho))
+            else:
+                parts.append((-sxx + val(puu) / rho**2, -sxy + val(puv) / rho**2, -syy + val(pvv) / rho**2))
+        return tuple(parts)
 
     def z(self, x, y):
         """Height along the optic axis (mm, anterior positive)."""

@@ -46,7 +46,7 @@ PER_TRUSS = 1.0e3            # bytes per truss of 'coupled' (16 per cell counted
 RANK_DUPLICATION = 0.10      # ghosts and halo copies under MPI (docs/performance.md: 1 vs 2 ranks)
 # Beyond this many dofs (of the part solved) GMRES + GAMG solves faster than the direct solver.
 # benchmarks/scale.py (1 rank, one level to 15 mmHg, docs/performance.md): LU ~ N^1.13 and
-# GAMG ~ N^0.92 cross at 71k dofs; measured, LU is 1.13x faster at 67k and GAMG 1.24x at 133k
+# GAMG ~ N^0.93 cross at 81k dofs; measured, LU is 1.13x faster at 67k and GAMG 1.12x at 133k
 ITERATIVE_ABOVE_DOFS = 100_000
 GRID_BASE = 0.1 * GIB        # `cornea mesh` / `cornea export`: python + numpy (measured 0.12 GiB)
 GRID_PER_CELL = 2.9e3        # bytes per hexahedron: nodes, hexes, facets, trusses, quality (2.5e3 measured)
