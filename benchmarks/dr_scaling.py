@@ -46,6 +46,9 @@ METHODS = {
     "dr-multigrid-rayleigh": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                                    'solver.dynamic_relaxation.mass_scale="lanczos"'],
     "dr-multigrid-bound": DR + ['solver.dynamic_relaxation.mass="multigrid"'],
+    # the V-cycle mass as it was before the stiffness damping (β = 0, safety 1.1)
+    "dr-multigrid-no-stiffness": DR + ['solver.dynamic_relaxation.mass="multigrid"',
+                                       "solver.dynamic_relaxation.stiffness_damping=0"],
 }
 MESHES = [(26, 3), (60, 5), (120, 5)]
 LARGE = (236, 5)  # 254,898 dofs (quarter): --large

@@ -159,7 +159,7 @@ def critically_damped_iterations(h, alpha, rtol):
 def lowest_mode(chain, options):
     """ω₁ of M⁻¹K with the Gershgorin mass, and α = mode-1 share of ‖F‖₂ (dense, test only)."""
     K = chain.dense_tangent(np.zeros(chain.n))
-    m = options.safety * options.time_step**2 / 4 * np.abs(K).sum(axis=1)
+    m = options.stability_factor * options.time_step**2 / 4 * np.abs(K).sum(axis=1)
     s = 1 / np.sqrt(m)
     lam, psi = np.linalg.eigh(s[:, None] * K * s[None, :])
     phi1 = s * psi[:, 0]  # M-orthonormal
@@ -188,6 +188,26 @@ def test_options_validation():
         assert e.value.field == name
     with pytest.raises(InputError):
         DynamicRelaxationOptions(rtol=0.0, atol=0.0)
+    for bad in (-0.1, 1.5, float("nan"), "0.2"):
+        with pytest.raises(InputError) as e:
+            DynamicRelaxationOptions(stiffness_damping=bad)
+        assert e.value.field == "stiffness_damping"
+    with pytest.raises(InputError) as e:
+        DynamicRelaxationOptions(mass="cfl", stiffness_damping=0.25)
+    assert e.value.field == "stiffness_damping" and "cfl" in str(e.value)
+
+
+def test_stiffness_damping_and_safety_defaults():
+    """β defaults to 0.25 for the V-cycle mass only; safety to 1.3 where β > 0, else 1.1; the
+    masses are made safety (1 + 2β) heavier than the bare bound; given values are kept."""
+    plain, mg = DynamicRelaxationOptions(), DynamicRelaxationOptions(mass="multigrid")
+    assert (plain.stiffness_damping_ratio, plain.safety_factor, plain.stability_factor) == (0.0, 1.1, 1.1)
+    assert (mg.stiffness_damping_ratio, mg.safety_factor) == (0.25, 1.3)
+    assert mg.stability_factor == pytest.approx(1.95)
+    off = DynamicRelaxationOptions(mass="multigrid", stiffness_damping=0)
+    assert (off.stiffness_damping_ratio, off.stability_factor) == (0.0, 1.1)
+    given = DynamicRelaxationOptions(mass="block", stiffness_damping=0.5, safety=1.2)
+    assert given.stability_factor == pytest.approx(2.4)
 
 
 def test_rayleigh_damping_linear_chain():
@@ -407,9 +427,11 @@ def dense_operator(mat, like):
     return out
 
 
-def test_block_mass_bound_and_lanczos():
+@pytest.mark.parametrize("beta", [None, 0.25])
+def test_block_mass_bound_and_lanczos(beta):
     """mass="block": λ_max(M⁻¹K)Δt² ≤ 4/safety with the ∞-norm scale, ≈ 4/safety with the
-    Lanczos scale; both converge to K⁻¹F, far faster than the Gershgorin diagonal here."""
+    Lanczos scale (with stiffness damping β: 4/(safety(1 + 2β)), inside the scheme's stability
+    limit 4/(1 + 2β)); all converge to K⁻¹F, far faster than the Gershgorin diagonal here."""
     comm = PETSc.COMM_WORLD
     system = stiff_pairs(comm)
     K = system.dense_tangent(np.zeros(system.n))
@@ -419,7 +441,7 @@ def test_block_mass_bound_and_lanczos():
     gersh = system.solver(ref).solve(u, system.F.norm())
     assert gersh.converged
     for scale in ("bound", "lanczos"):
-        opts = DynamicRelaxationOptions(rtol=1e-10, mass="block", mass_scale=scale)
+        opts = DynamicRelaxationOptions(rtol=1e-10, mass="block", mass_scale=scale, stiffness_damping=beta)
         dr = system.solver(opts, mass_blocks=pair_blocks(system))
         u = system.vec()
         res = dr.solve(u, system.F.norm())
@@ -429,9 +451,9 @@ def test_block_mass_bound_and_lanczos():
         assert np.allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
         assert np.allclose(np.diag(M), gather(dr.mass))
         lam = np.linalg.eigvals(np.linalg.solve(M, K)).real.max() * opts.time_step**2
-        assert lam <= 4 / opts.safety * (1 + 1e-9), (scale, lam)
+        assert lam <= 4 / opts.stability_factor * (1 + 1e-9), (scale, lam)
         if scale == "lanczos":
-            assert lam >= 0.98 * 4 / opts.safety, lam
+            assert lam >= 0.98 * 4 / opts.stability_factor, lam
             assert res.iterations * 3 < gersh.iterations, (res.iterations, gersh.iterations)
         u.destroy()
 
@@ -528,7 +550,7 @@ def test_multigrid_mass_scale_and_damping_options():
     dr = chain.solver(DynamicRelaxationOptions(mass="multigrid", mass_scale="lanczos"))
     u = chain.vec()
     assert dr.solve(u, chain.F.norm()).converged
-    # θ ≈ λ_max(BK) ≤ 1: the Lanczos scale sits at or below the bound's safety·Δt²/4
-    scale = dr.fictitious_mass.scale
-    assert 0.5 * 1.1 / 4 < scale <= 1.1 / 4 * (1 + 1e-6), scale
+    # θ ≈ λ_max(BK) ≤ 1: the Lanczos scale sits at or below the bound's safety(1 + 2β)·Δt²/4
+    scale, factor = dr.fictitious_mass.scale, dr.options.stability_factor
+    assert 0.5 * factor / 4 < scale <= factor / 4 * (1 + 1e-6), scale
     dr.close()

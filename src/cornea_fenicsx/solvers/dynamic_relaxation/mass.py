@@ -112,7 +112,7 @@ class ScaledMass:
     def raise_scale_floor(self, omega_dt_sq: float) -> None:
         """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
         so keep the next Lanczos scale at or above the c that puts it at the bound."""
-        floor = self.scale * omega_dt_sq * self.options.safety / 4.0
+        floor = self.scale * omega_dt_sq * self.options.stability_factor / 4.0
         self.scale_floor = max(self.scale_floor, floor)
 
 
@@ -150,9 +150,9 @@ class FictitiousMass(ScaledMass):
 
     @property
     def stability_bound(self) -> float:
-        """The bound on ω²Δt² that the mass guarantees: 4/safety for the tangent-based masses;
-        a caller's CFL mass guarantees nothing, so there only the stability limit 4 itself."""
-        return 4.0 / self.options.safety if self.options.mass in ("gershgorin", "block") else 4.0
+        """The bound on ω²Δt² that the mass guarantees: 4/stability_factor for the tangent-based
+        masses; a caller's CFL mass guarantees nothing, so there only the stability limit 4."""
+        return 4.0 / self.options.stability_factor if self.options.mass in ("gershgorin", "block") else 4.0
 
     def fit(self, u: PETSc.Vec) -> bool:
         """Make the mass's vectors match u's layout; False if they had to be (re)created (then
@@ -204,7 +204,7 @@ class FictitiousMass(ScaledMass):
 
     def _bound_factor(self) -> float:
         o = self.options
-        return o.safety * o.time_step**2 / 4.0
+        return o.stability_factor * o.time_step**2 / 4.0
 
     def _scale_by_lanczos(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """M = c M₀, c from the Lanczos estimate of λ_max(M₀⁻¹K)."""

@@ -12,6 +12,13 @@ from ...validation import require, require_bool, require_choice, require_integer
 _MASS = ("gershgorin", "block", "cfl", "multigrid")
 _DAMPING = ("rayleigh", "kinetic", "spectral")
 _MASS_SCALE = ("bound", "lanczos")
+# stiffness_damping's value when the scene gives none: for the V-cycle mass, whose close modes
+# leave the Rayleigh quotient at the top of the spectrum unless the top is damped (solver.py)
+STIFFNESS_DAMPING_MULTIGRID = 0.25
+# safety's value when the scene gives none. With β > 0 the modes near the stability limit are
+# barely damped (the decay factor tends to 1 there, whatever c), so they need a wider margin:
+# on the healthy ramp safety 1.1 took 3.6x the iterations of 1.25-1.4 (docs/dynamic-relaxation.md)
+SAFETY, SAFETY_STIFFNESS_DAMPED = 1.1, 1.3
 
 
 def _quoted(choices) -> str:
@@ -35,9 +42,17 @@ class DynamicRelaxationOptions:
                        (c = 2ω₀, ω₀² the lowest Ritz value of the mass's Lanczos estimate:
                        needs mass_scale = "lanczos").
     mass_refresh       "never" | "on-growth" | "every:N" (N ≥ 1) — see module docstring.
-    safety             ≥ 1: Gershgorin mass factor; the bound λ_max Δt² ≤ 4/safety leaves a
-                       (1 − 1/safety) stability margin for stiffening between refreshes.
+    safety             ≥ 1: the masses bound λ_max Δt² by 4/safety (by 4/(safety(1 + 2β)) with
+                       stiffness damping), a (1 − 1/safety) stability margin for stiffening
+                       between refreshes. None (the default): 1.1, or 1.3 where β > 0.
     damping_limit      upper bound on cΔt, in (0, 2).
+    stiffness_damping  β ≥ 0 (≤ 1): stiffness-proportional damping besides c, the force
+                       β(T^n − T^{n−1}) = βΔt K v against the motion: a mode of M⁻¹K with
+                       λ = ω² is damped by c + βΔtω², so the top of the spectrum is damped
+                       hard and the slow modes hardly at all. The scheme is then stable for
+                       λΔt² ≤ 4/(1 + 2β), and every mass is made (1 + 2β) heavier to keep
+                       safety's margin (`stability_factor`). None (the default): 0.25 for
+                       mass = "multigrid", 0 otherwise; with mass = "cfl" only 0.
     refresh_growth     "on-growth" rule (b): residual growth factor since the last mass
                        assembly that triggers a refresh, > 1.
     divergence_factor  diverged when ‖R‖₂ > divergence_factor · ‖R⁰‖₂, > 1.
@@ -67,7 +82,7 @@ class DynamicRelaxationOptions:
     mass: str = "gershgorin"
     damping: str = "rayleigh"
     mass_refresh: str = "on-growth"
-    safety: float = 1.1
+    safety: Optional[float] = None
     damping_limit: float = 1.9
     refresh_growth: float = 10.0
     divergence_factor: float = 1e6
@@ -76,6 +91,7 @@ class DynamicRelaxationOptions:
     lanczos_steps: int = 40
     mass_per_solve: bool = True
     cfl_rule: str = "3d"
+    stiffness_damping: Optional[float] = None
 
     def __post_init__(self):
         require_number(self.time_step, "time_step", "a finite number > 0", 0, lo_open=True)
@@ -88,7 +104,8 @@ class DynamicRelaxationOptions:
                        '"paper" (rho = E dt^2 / h_min^2) | "3d" (rho = E dt^2 sum_i 1/h_i^2)')
         require_choice(self.damping, "damping", _DAMPING, _quoted(_DAMPING))
         self.refresh_interval  # validates mass_refresh
-        require_number(self.safety, "safety", "a finite number >= 1", 1)
+        if self.safety is not None:
+            require_number(self.safety, "safety", "a finite number >= 1", 1)
         require_number(self.damping_limit, "damping_limit", "a number in (0, 2)", 0, 2, lo_open=True, hi_open=True)
         require_number(self.refresh_growth, "refresh_growth", "a finite number > 1", 1, lo_open=True)
         require_number(self.divergence_factor, "divergence_factor", "a finite number > 1", 1, lo_open=True)
@@ -101,7 +118,32 @@ class DynamicRelaxationOptions:
             raise InputError("damping", '"spectral" takes its frequency from the Lanczos '
                              'estimate of the mass: mass_scale = "lanczos"')
         require_integer(self.lanczos_steps, "lanczos_steps", "an integer >= 2", 2)
+        if self.stiffness_damping is not None:
+            require_number(self.stiffness_damping, "stiffness_damping", "a number in [0, 1]", 0, 1)
+            if self.mass == "cfl" and self.stiffness_damping != 0:
+                raise InputError("stiffness_damping", 'must be 0 with mass = "cfl" (a lumped mass '
+                                 'the solver does not scale cannot make room for it)')
         require_bool(self.mass_per_solve, "mass_per_solve")
+
+    @property
+    def stiffness_damping_ratio(self) -> float:
+        """β of the solve: the option, or its default for the mass."""
+        if self.stiffness_damping is not None:
+            return float(self.stiffness_damping)
+        return STIFFNESS_DAMPING_MULTIGRID if self.mass == "multigrid" else 0.0
+
+    @property
+    def stability_factor(self) -> float:
+        """safety_factor · (1 + 2β): the tangent-based masses bound λ_max(M⁻¹K)Δt² by 4/stability_factor,
+        the stability limit 4/(1 + 2β) divided by safety."""
+        return self.safety_factor * (1.0 + 2.0 * self.stiffness_damping_ratio)
+
+    @property
+    def safety_factor(self) -> float:
+        """safety of the solve: the option, or its default for the damping."""
+        if self.safety is not None:
+            return float(self.safety)
+        return SAFETY_STIFFNESS_DAMPED if self.stiffness_damping_ratio > 0 else SAFETY
 
     @property
     def refresh_interval(self) -> Optional[int]:

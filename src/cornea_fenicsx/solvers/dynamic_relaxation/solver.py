@@ -65,6 +65,19 @@ Damping (``options.damping``)
     velocity is zeroed, the residual is re-evaluated there (this counts as an iteration), and
     the integration restarts with v^{½} = (Δt/2) M⁻¹R.
 
+Stiffness-proportional damping (``options.stiffness_damping`` β)
+----------------------------------------------------------------
+With β > 0 the force in both recurrences is R^n − β(T^n − T^{n−1}), i.e. a damping force
+βΔt K v^{n−½} (lagged, so still explicit and matrix-free: T^n − T^{n−1} = r^n − r^{n−1} is
+at hand). A mode λ = ω² of M⁻¹K is damped by c + βΔtω²: the top of the spectrum hard, the
+slow modes hardly. The scheme is stable for λΔt² ≤ 4/(1 + 2β) (any c), so the masses are
+made (1 + 2β) heavier (``stability_factor``). Why: with the V-cycle mass the modes are close
+(κ ~ 20–800) and, damped only by c, the top ones never die out first. Δu stays a mix, the
+Rayleigh quotient reads the top (ω₀Δt ≈ 1.3–1.9) and c = 2ω₀ over-damps the slow modes ~3×
+(docs/dynamic-relaxation.md). With the top damped by β, Δu turns into the slowest mode and
+the quotient finds it (ω₀Δt ≈ 0.05–0.3). A lighter c alone lets the top grow instead. The
+first step from rest, and the first after a restart, have no previous residual and no β term.
+
 Termination
 -----------
 Converged when ‖R‖₂ ≤ max(rtol · ‖F‖₂, atol), Euclidean norms over all dofs, with ‖F‖₂
@@ -256,8 +269,16 @@ class DynamicRelaxation:
             self._reassemble_mass(s)
 
     def _acceleration(self, s: SolveState) -> None:
-        """acc = M⁻¹R = −M⁻¹ r."""
-        self._mass.apply_inverse(s.r, s.acc)
+        """acc = M⁻¹R = −M⁻¹ f, f = r + β(r − r_prev) the force of this step (r after a start
+        from rest, when there is no previous residual of the motion)."""
+        beta = self.options.stiffness_damping_ratio
+        if beta > 0.0 and not s.restart:
+            s.force.waxpy(-1.0, s.r_prev, s.r)
+            s.force.aypx(beta, s.r)
+            self._mass.apply_inverse(s.force, s.acc)
+        else:
+            s.r.copy(s.force)
+            self._mass.apply_inverse(s.r, s.acc)
         s.acc.scale(-1.0)
 
     def _start_from_rest(self, s: SolveState) -> None:
@@ -303,7 +324,7 @@ class DynamicRelaxation:
         cdt = min(cdt, self.options.damping_limit)
         b, a = 2.0 * s.dt / (2.0 + cdt), (2.0 - cdt) / (2.0 + cdt)
         s.v.axpby(b, a, s.acc)
-        s.p.axpby(-b, a, s.r)
+        s.p.axpby(-b, a, s.force)
         s.set_kinetic_energy()
         s.ke_hist.append(s.ke)
 
@@ -311,7 +332,7 @@ class DynamicRelaxation:
         """Undamped v^{n+½}. If its kinetic energy fell, the peak was at t^{n−½}: move u back
         there, u_peak = u^n − ½Δt v^{n−½}, evaluate it and restart from rest; True then."""
         s.v_new.waxpy(s.dt, s.acc, s.v)
-        s.p_new.waxpy(-s.dt, s.r, s.p)
+        s.p_new.waxpy(-s.dt, s.force, s.p)
         ke_new = 0.5 * s.v_new.dot(s.p_new)
         s.ke_hist.append(ke_new)
         if ke_new < s.ke:
