@@ -10,7 +10,9 @@ the process, peak memory per rank, DR iterations. Three scenes:
 
 Methods: Newton + LU (MUMPS), Newton + GMRES/GAMG, DR with the column-block mass (Lanczos
 scale) and DR with the V-cycle mass (`mass = "multigrid"`): Lanczos scale with spectral or
-Rayleigh damping, and the defaults (the V-cycle's bound λ_max ≤ 1, Rayleigh damping).
+Rayleigh damping, the defaults (the V-cycle's bound λ_max ≤ 1, Rayleigh damping, stiffness
+damping β = 0.25 with safety 1.3), and the defaults without the stiffness damping (β = 0,
+safety 1.1: the V-cycle DR before it).
 Equal tolerance: DR stops at ||R|| <= 1e-10 ||F||; Newton ends below that (its last step is
 quadratic: ~1e-13 ||F||). Prints one JSON row per case, writes benchmarks/out/dr_scaling.csv
 and docs/figures/dr_scaling.png (both atomically).
