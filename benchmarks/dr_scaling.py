@@ -10,9 +10,9 @@ the process, peak memory per rank, DR iterations. Three scenes:
 
 Methods: Newton + LU (MUMPS), Newton + GMRES/GAMG, DR with the column-block mass (Lanczos
 scale) and DR with the V-cycle mass (`mass = "multigrid"`): Lanczos scale with spectral or
-Rayleigh damping, the defaults (the V-cycle's bound λ_max ≤ 1, Rayleigh damping, stiffness
-damping β = 0.25 with safety 1.3), and the defaults without the stiffness damping (β = 0,
-safety 1.1: the V-cycle DR before it).
+Rayleigh damping, the defaults (the V-cycle's bound λ_max ≤ 1, Rayleigh damping, the
+automatic stiffness damping), and the defaults with β = 0 (safety 1.1: the V-cycle DR before
+the stiffness damping) or β = 0.25 (safety 1.3) from the start.
 Equal tolerance: DR stops at ||R|| <= 1e-10 ||F||; Newton ends below that (its last step is
 quadratic: ~1e-13 ||F||). Prints one JSON row per case, writes benchmarks/out/dr_scaling.csv
 and docs/figures/dr_scaling.png (both atomically).
@@ -48,9 +48,12 @@ METHODS = {
     "dr-multigrid-rayleigh": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                                    'solver.dynamic_relaxation.mass_scale="lanczos"'],
     "dr-multigrid-bound": DR + ['solver.dynamic_relaxation.mass="multigrid"'],
-    # the V-cycle mass as it was before the stiffness damping (β = 0, safety 1.1)
+    # the V-cycle mass as it was before the stiffness damping (β = 0, safety 1.1), and with
+    # β = 0.25 (safety 1.3) from the start instead of the automatic switch
     "dr-multigrid-no-stiffness": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                                        "solver.dynamic_relaxation.stiffness_damping=0"],
+    "dr-multigrid-stiffness": DR + ['solver.dynamic_relaxation.mass="multigrid"',
+                                    "solver.dynamic_relaxation.stiffness_damping=0.25"],
 }
 MESHES = [(26, 3), (60, 5), (120, 5)]
 LARGE = (236, 5)  # 254,898 dofs (quarter): --large

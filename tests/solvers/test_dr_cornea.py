@@ -100,34 +100,36 @@ MULTIGRID = {"mass": "multigrid", "mass_scale": "lanczos"}
 
 
 def test_multigrid_mass_matches_newton(newton_healthy):
-    """The V-cycle mass with its defaults (the bound λ_max(BK) ≤ 1, Rayleigh damping and the
-    stiffness damping β = 0.25), serially and on 2 ranks (where GAMG aggregates per
+    """The V-cycle mass with its defaults (the bound λ_max(BK) ≤ 1, Rayleigh damping, the
+    automatic stiffness damping), serially and on 2 ranks (where GAMG aggregates per
     partition): every level agrees with Newton as the other masses do, each in one solve. Its
-    M⁻¹K has κ ≈ 20 serially and ≈ 60 on 2 ranks (the column blocks': 675)."""
+    M⁻¹K has κ ≈ 20 serially and ≈ 60 on 2 ranks (the column blocks': 675). On this coarse
+    mesh the first level shows the slow modes over-damped, and β = 0.25 is switched on for good."""
     model = CorneaModel(_mesh(26))
-    solver = _dr(model, mass="multigrid")
-    apex, fields, records = _ramp(model, solver, LEVELS)
+    apex, fields, records = _ramp(model, _dr(model, mass="multigrid"), LEVELS)
     _assert_agrees(apex, fields, newton_healthy)
     assert all(r.substeps == 1 and r.cutbacks == 0 for r in records)
-    # M = c B⁻¹ with c = safety (1 + 2β) Δt²/4 (or heavier, where rule (a) saw stiffening)
-    factor = solver.options.stability_factor
-    assert factor == pytest.approx(1.3 * 1.5)
-    assert all(factor / 4 <= e["mass_scale"] < 1 for r in records for e in r.extra)
+    assert all(e["stiffness_damping"] == 0.25 for r in records for e in r.extra)
+    # M = c B⁻¹ with c = safety (1 + 2β) Δt²/4 = 1.3 · 1.5 / 4 once β is on (or heavier, where
+    # rule (a) saw stiffening)
+    assert all(1.95 / 4 * (1 - 1e-12) <= e["mass_scale"] < 1 for r in records for e in r.extra)
 
 
 def test_stiffness_damping_halves_the_v_cycle_iterations(newton_healthy):
-    """With the top of the spectrum damped by β, the Rayleigh quotient finds the slowest mode
+    """With the top of the spectrum damped by β (given, or the automatic one), the Rayleigh
+    quotient finds the slowest mode
     instead of reading the top, and Rayleigh damping stops over-damping the slow modes: the
     healthy ramp takes 1,043 iterations instead of 2,091 serially (1,501 on 2 ranks), although
     the masses are (1 + 2β)·1.3/1.1 = 1.8x heavier. Both agree with Newton."""
     counts, omegas = {}, {}
-    for beta in (0.0, 0.25):
+    for beta in (0.0, 0.25, None):
         model = CorneaModel(_mesh(26))
         apex, fields, records = _ramp(model, _dr(model, mass="multigrid", stiffness_damping=beta), LEVELS)
         _assert_agrees(apex, fields, newton_healthy)
         counts[beta] = sum(r.iterations for r in records)
         omegas[beta] = np.median([e["omega"] for r in records for e in r.extra])
     assert counts[0.25] < 0.75 * counts[0.0], counts
+    assert counts[None] < 0.75 * counts[0.0], counts  # the automatic β, switched on at level 1
     # the Rayleigh ω₀Δt at the end of the levels: high in the spectrum without β (serially ~1.3–1.9;
     # ~0.7 on 2 ranks, where κ is larger), at its slow end with it
     assert omegas[0.25] < 0.5 * omegas[0.0] and omegas[0.25] < 0.5, omegas

@@ -198,12 +198,16 @@ def test_options_validation():
 
 
 def test_stiffness_damping_and_safety_defaults():
-    """β defaults to 0.25 for the V-cycle mass only; safety to 1.3 where β > 0, else 1.1; the
-    masses are made safety (1 + 2β) heavier than the bare bound; given values are kept."""
+    """β: automatic for the V-cycle mass (0 until switched on, then 0.25), 0 for the others;
+    safety 1.3 where β > 0, else 1.1; the masses are safety (1 + 2β) heavier than the bare
+    bound; given values are kept."""
     plain, mg = DynamicRelaxationOptions(), DynamicRelaxationOptions(mass="multigrid")
-    assert (plain.stiffness_damping_ratio, plain.safety_factor, plain.stability_factor) == (0.0, 1.1, 1.1)
-    assert (mg.stiffness_damping_ratio, mg.safety_factor) == (0.25, 1.3)
-    assert mg.stability_factor == pytest.approx(1.95)
+    assert not plain.stiffness_damping_auto and plain.stiffness_damping_ratio == 0.0
+    assert plain.stability_factor == plain.damped_stability_factor == 1.1
+    assert mg.stiffness_damping_auto and mg.stiffness_damping_ratio == 0.25
+    assert mg.stability_factor == 1.1 and mg.damped_stability_factor == pytest.approx(1.95)
+    on = DynamicRelaxationOptions(mass="multigrid", stiffness_damping=0.25)
+    assert not on.stiffness_damping_auto and on.stability_factor == pytest.approx(1.95)
     off = DynamicRelaxationOptions(mass="multigrid", stiffness_damping=0)
     assert (off.stiffness_damping_ratio, off.stability_factor) == (0.0, 1.1)
     given = DynamicRelaxationOptions(mass="block", stiffness_damping=0.5, safety=1.2)
@@ -551,6 +555,6 @@ def test_multigrid_mass_scale_and_damping_options():
     u = chain.vec()
     assert dr.solve(u, chain.F.norm()).converged
     # θ ≈ λ_max(BK) ≤ 1: the Lanczos scale sits at or below the bound's safety(1 + 2β)·Δt²/4
-    scale, factor = dr.fictitious_mass.scale, dr.options.stability_factor
+    scale, factor = dr.fictitious_mass.scale, dr.fictitious_mass.factor  # (β on or off)
     assert 0.5 * factor / 4 < scale <= factor / 4 * (1 + 1e-6), scale
     dr.close()

@@ -98,6 +98,7 @@ class ScaledMass:
 
     def __init__(self, options: DynamicRelaxationOptions):
         self.options = options
+        self.factor = options.stability_factor  # safety (1 + 2β) of the current β
         self.scale = 1.0
         self.scale_floor = 0.0  # a lower bound of the Lanczos scale learnt from instabilities
         self.ready = False
@@ -112,7 +113,7 @@ class ScaledMass:
     def raise_scale_floor(self, omega_dt_sq: float) -> None:
         """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
         so keep the next Lanczos scale at or above the c that puts it at the bound."""
-        floor = self.scale * omega_dt_sq * self.options.stability_factor / 4.0
+        floor = self.scale * omega_dt_sq * self.factor / 4.0
         self.scale_floor = max(self.scale_floor, floor)
 
 
@@ -152,7 +153,7 @@ class FictitiousMass(ScaledMass):
     def stability_bound(self) -> float:
         """The bound on ω²Δt² that the mass guarantees: 4/stability_factor for the tangent-based
         masses; a caller's CFL mass guarantees nothing, so there only the stability limit 4."""
-        return 4.0 / self.options.stability_factor if self.options.mass in ("gershgorin", "block") else 4.0
+        return 4.0 / self.factor if self.options.mass in ("gershgorin", "block") else 4.0
 
     def fit(self, u: PETSc.Vec) -> bool:
         """Make the mass's vectors match u's layout; False if they had to be (re)created (then
@@ -204,7 +205,7 @@ class FictitiousMass(ScaledMass):
 
     def _bound_factor(self) -> float:
         o = self.options
-        return o.stability_factor * o.time_step**2 / 4.0
+        return self.factor * o.time_step**2 / 4.0
 
     def _scale_by_lanczos(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """M = c M₀, c from the Lanczos estimate of λ_max(M₀⁻¹K)."""

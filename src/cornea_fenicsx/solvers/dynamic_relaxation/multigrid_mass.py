@@ -76,7 +76,7 @@ class MultigridMass(ScaledMass):
 
     @property
     def stability_bound(self) -> float:
-        return 4.0 / self.options.stability_factor
+        return 4.0 / self.factor
 
     def fit(self, u: PETSc.Vec) -> bool:
         """False when the layout changed (then there is no mass to reuse)."""
@@ -101,9 +101,15 @@ class MultigridMass(ScaledMass):
         if self._stiffenings >= MAX_STIFFENINGS:
             return None
         self._stiffenings += 1
-        factor = omega_dt_sq * self.options.stability_factor / 4.0
+        factor = omega_dt_sq * self.factor / 4.0
         self.scale *= factor
         return factor
+
+    def make_heavier(self, factor: float) -> None:
+        """M ← factor·M, now and for every later V-cycle (stiffness damping switched on)."""
+        self.factor *= factor
+        self.scale *= factor
+        self.scale_floor *= factor
 
     def assemble(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """The V-cycle of the tangent at u, and its scale (r: the residual at u, the start of
@@ -119,7 +125,7 @@ class MultigridMass(ScaledMass):
         o = self.options
         theta = self._lanczos_lambda_max(r) if o.mass_scale == "lanczos" else None
         theta = 1.0 if theta is None else theta
-        self.scale = max(o.stability_factor * o.time_step**2 / 4.0 * theta, self.scale_floor)
+        self.scale = max(self.factor * o.time_step**2 / 4.0 * theta, self.scale_floor)
         self.ready = True
 
     def _assemble_tangent(self, u: PETSc.Vec) -> None:

@@ -126,24 +126,34 @@ class DynamicRelaxationOptions:
         require_bool(self.mass_per_solve, "mass_per_solve")
 
     @property
+    def stiffness_damping_auto(self) -> bool:
+        """None with the V-cycle mass: β is switched on by the solver where it pays."""
+        return self.stiffness_damping is None and self.mass == "multigrid"
+
+    @property
     def stiffness_damping_ratio(self) -> float:
-        """β of the solve: the option, or its default for the mass."""
+        """β where stiffness damping is on: the option, or its default for the mass."""
         if self.stiffness_damping is not None:
             return float(self.stiffness_damping)
         return STIFFNESS_DAMPING_MULTIGRID if self.mass == "multigrid" else 0.0
 
     @property
     def stability_factor(self) -> float:
-        """safety_factor · (1 + 2β): the tangent-based masses bound λ_max(M⁻¹K)Δt² by 4/stability_factor,
-        the stability limit 4/(1 + 2β) divided by safety."""
-        return self.safety_factor * (1.0 + 2.0 * self.stiffness_damping_ratio)
+        """safety · (1 + 2β) at the start of a solve: the tangent-based masses bound
+        λ_max(M⁻¹K)Δt² by 4/stability_factor, the stability limit 4/(1 + 2β) over safety
+        (β = 0 until the solver switches it on, for the automatic choice)."""
+        return self.damped_stability_factor if not self.stiffness_damping_auto else self._safety(0.0)
 
     @property
-    def safety_factor(self) -> float:
-        """safety of the solve: the option, or its default for the damping."""
+    def damped_stability_factor(self) -> float:
+        """safety · (1 + 2β) with β on."""
+        beta = self.stiffness_damping_ratio
+        return self._safety(beta) * (1.0 + 2.0 * beta)
+
+    def _safety(self, beta: float) -> float:
         if self.safety is not None:
             return float(self.safety)
-        return SAFETY_STIFFNESS_DAMPED if self.stiffness_damping_ratio > 0 else SAFETY
+        return SAFETY_STIFFNESS_DAMPED if beta > 0 else SAFETY
 
     @property
     def refresh_interval(self) -> Optional[int]:

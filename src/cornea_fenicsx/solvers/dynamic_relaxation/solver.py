@@ -103,6 +103,9 @@ from .multigrid_mass import MultigridMass
 from .options import DynamicRelaxationOptions
 from .state import DRResult, SolveState
 
+BETA_WINDOW = 40   # iterations between the automatic β's over-damping tests
+OVERDAMPED = 0.25  # ... which switch β on when ‖R‖ falls at < OVERDAMPED ω₀ per unit time
+
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
 MonitorFn = Callable[[int, float, float, float], None]
 
@@ -140,6 +143,8 @@ class DynamicRelaxation:
             self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm
         self.cfl_mass, self.monitor, self.K = cfl_mass, monitor, tangent_matrix
+        # β in force: from the start, or (automatic) once a solve shows over-damping
+        self._beta = 0.0 if options.stiffness_damping_auto else options.stiffness_damping_ratio
 
     @property
     def mass(self) -> Optional[PETSc.Vec]:
@@ -180,7 +185,8 @@ class DynamicRelaxation:
         return SolveState(
             u=u, dt=o.time_step, tol=max(o.rtol * float(force_norm), o.atol),
             interval=o.refresh_interval, on_growth=o.mass_refresh == "on-growth",
-            kinetic=o.damping == "kinetic", spectral=o.damping == "spectral", bound=self._mass.stability_bound,
+            kinetic=o.damping == "kinetic", spectral=o.damping == "spectral",
+            beta=self._beta, bound=self._mass.stability_bound,
             rate_window=max(1000, o.stagnation_iterations // 5))
 
     def _relax(self, s: SolveState, reuse: bool) -> str:
@@ -214,7 +220,8 @@ class DynamicRelaxation:
         return DRResult(converged=converged, reason=reason, iterations=s.it, residual_norm=s.rnorm,
                         residual_history=s.res_hist, kinetic_energy_history=s.ke_hist,
                         omega_history=s.om_hist, mass_assemblies=s.assemblies,
-                        kinetic_resets=s.resets, mass_scale=self._mass.scale)
+                        kinetic_resets=s.resets, mass_scale=self._mass.scale,
+                        stiffness_damping=s.beta)
 
     # -- the exits -------------------------------------------------------------------------
     def _exit_reason(self, s: SolveState) -> Optional[str]:
@@ -265,13 +272,34 @@ class DynamicRelaxation:
             self._damped_step(s)
         s.u.axpy(s.dt, s.v)
         self._evaluate(s, s.ke)
+        if s.beta == 0.0 and self.options.stiffness_damping_auto and s.it % BETA_WINDOW == 0:
+            self._switch_on_stiffness_damping(s)
         if self._refresh_due(s):
             self._reassemble_mass(s)
+
+    def _switch_on_stiffness_damping(self, s: SolveState) -> None:
+        """The automatic β: on when the last BETA_WINDOW iterations show the slow modes
+        over-damped, ‖R‖ falling at less than OVERDAMPED times the Rayleigh ω₀ (critical
+        damping of the mode ω₀ would give ~ω₀). The mass is made heavier by the factor β needs,
+        for this solve and the next ones (the momentum scales with it)."""
+        window = s.res_hist[-BETA_WINDOW - 1:]
+        omegas = s.om_hist[-BETA_WINDOW:]
+        if len(window) <= BETA_WINDOW or not omegas or not window[-1] > 0.0:
+            return
+        rate = math.log(window[0] / window[-1]) / BETA_WINDOW
+        if not rate < OVERDAMPED * float(np.median(omegas)) * s.dt:
+            return
+        factor = self.options.damped_stability_factor / self.options.stability_factor
+        self._mass.make_heavier(factor)
+        s.p.scale(factor)
+        s.ke *= factor
+        s.beta = self._beta = self.options.stiffness_damping_ratio
+        s.bound = self._mass.stability_bound
 
     def _acceleration(self, s: SolveState) -> None:
         """acc = M⁻¹R = −M⁻¹ f, f = r + β(r − r_prev) the force of this step (r after a start
         from rest, when there is no previous residual of the motion)."""
-        beta = self.options.stiffness_damping_ratio
+        beta = s.beta
         if beta > 0.0 and not s.restart:
             s.force.waxpy(-1.0, s.r_prev, s.r)
             s.force.aypx(beta, s.r)

@@ -22,6 +22,7 @@ class DRResult:
     mass_assemblies: mass computations in this solve (the initial one included).
     kinetic_resets: velocity resets at kinetic-energy peaks.
     mass_scale: the factor c ≤ 1 of mass_scale="lanczos" at the last assembly (1 otherwise).
+    stiffness_damping: the β in force at the end (the automatic one may have switched it on).
     """
 
     converged: bool
@@ -34,6 +35,7 @@ class DRResult:
     mass_assemblies: int = 0
     kinetic_resets: int = 0
     mass_scale: float = 1.0
+    stiffness_damping: float = 0.0
 
     @property
     def omega(self) -> float:
@@ -54,6 +56,7 @@ class SolveState:
     on_growth: bool          # mass_refresh="on-growth"
     kinetic: bool            # damping="kinetic"
     spectral: bool           # damping="spectral"
+    beta: float              # the stiffness damping β in force
     bound: float             # rule (a): refresh when ω₀²Δt² exceeds it
     rate_window: int         # iterations between two rate tests ("converging too slowly")
     # work vectors
