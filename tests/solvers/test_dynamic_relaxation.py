@@ -558,3 +558,19 @@ def test_multigrid_mass_scale_and_damping_options():
     scale, factor = dr.fictitious_mass.scale, dr.fictitious_mass.factor  # (β on or off)
     assert 0.5 * factor / 4 < scale <= factor / 4 * (1 + 1e-6), scale
     dr.close()
+
+
+def test_overdamped_decides_by_the_decay_rate_against_omega():
+    """The automatic β's test: ‖R‖ falling at 0.0105 per iteration under ω₀Δt = 0.33 (the
+    keratoconus tail: over-damped 30x) switches it on; 0.33 under 0.4 (the 67k mesh, near
+    critical) does not; nor a window too short to tell, or a residual of 0."""
+    from cornea_fenicsx.solvers.dynamic_relaxation.stiffness_damping import BETA_WINDOW, overdamped
+
+    k = np.arange(2 * BETA_WINDOW + 1)
+    assert overdamped(list(np.exp(-0.0105 * k)), [0.33] * len(k), dt=1.0)
+    assert not overdamped(list(np.exp(-0.33 * k)), [0.4] * len(k), dt=1.0)
+    # the same motion in a fictitious time twice as long per iteration: the same verdicts
+    assert overdamped(list(np.exp(-0.0105 * k)), [0.165] * len(k), dt=2.0)
+    assert not overdamped(list(np.exp(-0.33 * k)), [0.2] * len(k), dt=2.0)
+    assert not overdamped(list(np.exp(-0.0105 * k[:BETA_WINDOW])), [0.33] * BETA_WINDOW, dt=1.0)
+    assert not overdamped([1.0] * BETA_WINDOW + [0.0], [0.33] * BETA_WINDOW, dt=1.0)

@@ -51,8 +51,10 @@ class DynamicRelaxationOptions:
                        λ = ω² is damped by c + βΔtω², so the top of the spectrum is damped
                        hard and the slow modes hardly at all. The scheme is then stable for
                        λΔt² ≤ 4/(1 + 2β), and every mass is made (1 + 2β) heavier to keep
-                       safety's margin (`stability_factor`). None (the default): 0.25 for
-                       mass = "multigrid", 0 otherwise; with mass = "cfl" only 0.
+                       safety's margin (`stability_factor`). None (the default): automatic
+                       for mass = "multigrid" (0 until a solve shows the slow modes
+                       over-damped, then 0.25: solver.py), 0 otherwise; with mass = "cfl"
+                       only 0.
     refresh_growth     "on-growth" rule (b): residual growth factor since the last mass
                        assembly that triggers a refresh, > 1.
     divergence_factor  diverged when ‖R‖₂ > divergence_factor · ‖R⁰‖₂, > 1.

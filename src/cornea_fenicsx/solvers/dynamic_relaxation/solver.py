@@ -67,16 +67,8 @@ Damping (``options.damping``)
 
 Stiffness-proportional damping (``options.stiffness_damping`` β)
 ----------------------------------------------------------------
-With β > 0 the force in both recurrences is R^n − β(T^n − T^{n−1}), i.e. a damping force
-βΔt K v^{n−½} (lagged, so still explicit and matrix-free: T^n − T^{n−1} = r^n − r^{n−1} is
-at hand). A mode λ = ω² of M⁻¹K is damped by c + βΔtω²: the top of the spectrum hard, the
-slow modes hardly. The scheme is stable for λΔt² ≤ 4/(1 + 2β) (any c), so the masses are
-made (1 + 2β) heavier (``stability_factor``). Why: with the V-cycle mass the modes are close
-(κ ~ 20–800) and, damped only by c, the top ones never die out first. Δu stays a mix, the
-Rayleigh quotient reads the top (ω₀Δt ≈ 1.3–1.9) and c = 2ω₀ over-damps the slow modes ~3×
-(docs/dynamic-relaxation.md). With the top damped by β, Δu turns into the slowest mode and
-the quotient finds it (ω₀Δt ≈ 0.05–0.3). A lighter c alone lets the top grow instead. The
-first step from rest, and the first after a restart, have no previous residual and no β term.
+The force of both recurrences is R^n − β(T^n − T^{n−1}) (a damping force βΔt K v, lagged and
+matrix-free); why, its stability limit and the automatic β: `stiffness_damping.py`.
 
 Termination
 -----------
@@ -102,9 +94,7 @@ from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F
 from .multigrid_mass import MultigridMass
 from .options import DynamicRelaxationOptions
 from .state import DRResult, SolveState
-
-BETA_WINDOW = 40   # iterations between the automatic β's over-damping tests
-OVERDAMPED = 0.25  # ... which switch β on when ‖R‖ falls at < OVERDAMPED ω₀ per unit time
+from .stiffness_damping import BETA_WINDOW, overdamped
 
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
 MonitorFn = Callable[[int, float, float, float], None]
@@ -278,16 +268,10 @@ class DynamicRelaxation:
             self._reassemble_mass(s)
 
     def _switch_on_stiffness_damping(self, s: SolveState) -> None:
-        """The automatic β: on when the last BETA_WINDOW iterations show the slow modes
-        over-damped, ‖R‖ falling at less than OVERDAMPED times the Rayleigh ω₀ (critical
-        damping of the mode ω₀ would give ~ω₀). The mass is made heavier by the factor β needs,
-        for this solve and the next ones (the momentum scales with it)."""
-        window = s.res_hist[-BETA_WINDOW - 1:]
-        omegas = s.om_hist[-BETA_WINDOW:]
-        if len(window) <= BETA_WINDOW or not omegas or not window[-1] > 0.0:
-            return
-        rate = math.log(window[0] / window[-1]) / BETA_WINDOW
-        if not rate < OVERDAMPED * float(np.median(omegas)) * s.dt:
+        """The automatic β (`stiffness_damping.py`): on once the last window shows the slow
+        modes over-damped; the mass is made heavier by the factor β needs, for this solve and
+        the next ones (the momentum scales with it)."""
+        if not overdamped(s.res_hist, s.om_hist, s.dt):
             return
         factor = self.options.damped_stability_factor / self.options.stability_factor
         self._mass.make_heavier(factor)
