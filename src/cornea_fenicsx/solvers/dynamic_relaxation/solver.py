@@ -94,7 +94,7 @@ from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F
 from .multigrid_mass import MultigridMass
 from .options import DynamicRelaxationOptions
 from .state import DRResult, SolveState
-from .stiffness_damping import BETA_WINDOW, overdamped
+from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
 
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
 MonitorFn = Callable[[int, float, float, float], None]
@@ -269,8 +269,11 @@ class DynamicRelaxation:
 
     def _switch_on_stiffness_damping(self, s: SolveState) -> None:
         """The automatic β (`stiffness_damping.py`): on once the last window shows the slow
-        modes over-damped; the mass is made heavier by the factor β needs, for this solve and
+        modes over-damped, in the tail (‖R‖ < TAIL ‖R⁰‖) and a full window after the last
+        change of mass or start from rest (a transient is no mode's decay); the mass is made heavier by the factor β needs, for this solve and
         the next ones (the momentum scales with it)."""
+        if s.it - s.settled_since < BETA_WINDOW or not s.rnorm < TAIL * s.r0:
+            return  # the window is no steady decay in one mass (yet)
         if not overdamped(s.res_hist, s.om_hist, s.dt):
             return
         factor = self.options.damped_stability_factor / self.options.stability_factor
@@ -295,6 +298,7 @@ class DynamicRelaxation:
 
     def _start_from_rest(self, s: SolveState) -> None:
         """v^{½} = (Δt/2) M⁻¹R: a start from rest at the current u."""
+        s.settled_since = s.it  # a new transient: the over-damping test waits a window
         s.v.set(0.0)
         s.v.axpy(0.5 * s.dt, s.acc)
         s.p.set(0.0)
@@ -318,6 +322,7 @@ class DynamicRelaxation:
             # the mass no longer bounds the stiffness along Δu: ω²·c is a lower bound of
             # λ_max(M_rigorous⁻¹K), keep the next scale above it; this step needs the new M
             factor = self._mass.stiffen((s.omega * dt) ** 2)
+            s.settled_since = s.it
             if factor is not None:  # the same mass, heavier: the momentum scales with it
                 s.p.scale(factor)
                 s.ke *= factor

@@ -76,6 +76,7 @@ class SolveState:
     omega: float = float("nan")  # the last Rayleigh-quotient ω₀
     ke: float = 0.0              # ½ vᵀMv of v^{n−½}, in the current mass
     restart: bool = True         # next step starts from rest (first step, after a kinetic reset)
+    settled_since: int = 0       # iteration of the last start from rest or change of mass
     # reference norms of the exit and refresh tests
     r0: float = float("nan")         # ‖R⁰‖₂ (divergence)
     r_ref: float = float("nan")      # ‖R‖₂ at the last mass assembly (rule (b))

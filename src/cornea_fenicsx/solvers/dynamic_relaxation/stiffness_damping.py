@@ -12,7 +12,10 @@ the quotient finds it (ω₀Δt ≈ 0.05–0.3). A lighter c alone lets the top 
 first step from rest, and the first after a restart, have no previous residual and no β term.
 Unset with the V-cycle mass, β is automatic: 0 until a window of BETA_WINDOW iterations shows
 ‖R‖ falling at less than OVERDAMPED·ω₀ (the Rayleigh ω₀), then the option's default β with the
-mass made heavier to match (`_switch_on_stiffness_damping`). Where κ is small the quotient is
+mass made heavier to match (`_switch_on_stiffness_damping`). Only windows in the tail count
+(‖R‖ < TAIL ‖R⁰‖, a window after the last start from rest or change of mass): at 255k dofs
+the first sub-step's transient from the unloaded state looked over-damped and switched β on,
+costing 1.35× the iterations. Where κ is small the quotient is
 right without β and the lighter mass is the faster one.
 """
 
@@ -23,7 +26,9 @@ import math
 import numpy as np
 
 BETA_WINDOW = 40   # iterations between the automatic β's over-damping tests
-OVERDAMPED = 0.25  # ... which switch β on when ‖R‖ falls at < OVERDAMPED ω₀ per unit time
+OVERDAMPED = 0.25  # ... which switch β on when ‖R‖ falls at < OVERDAMPED ω₀ per unit time,
+TAIL = 1e-2        # ... once ‖R‖ < TAIL ‖R⁰‖: the first transient of a solve (from the unloaded
+                   # state it can plateau while the mass stiffens) is no mode's decay
 
 
 def overdamped(residual_norms: list, omegas: list, dt: float, window: int = BETA_WINDOW) -> bool:
