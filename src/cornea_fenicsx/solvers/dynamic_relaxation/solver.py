@@ -270,8 +270,9 @@ class DynamicRelaxation:
     def _switch_on_stiffness_damping(self, s: SolveState) -> None:
         """The automatic β (`stiffness_damping.py`): on once the last window shows the slow
         modes over-damped, in the tail (‖R‖ < TAIL ‖R⁰‖) and a full window after the last
-        change of mass or start from rest (a transient is no mode's decay); the mass is made heavier by the factor β needs, for this solve and
-        the next ones (the momentum scales with it)."""
+        change of mass or start from rest (a transient is no mode's decay). The mass is made
+        heavier by the factor β needs, for this solve and the next ones (the momentum scales
+        with it)."""
         if s.it - s.settled_since < BETA_WINDOW or not s.rnorm < TAIL * s.r0:
             return  # the window is no steady decay in one mass (yet)
         if not overdamped(s.res_hist, s.om_hist, s.dt):
@@ -286,14 +287,13 @@ class DynamicRelaxation:
     def _acceleration(self, s: SolveState) -> None:
         """acc = M⁻¹R = −M⁻¹ f, f = r + β(r − r_prev) the force of this step (r after a start
         from rest, when there is no previous residual of the motion)."""
-        beta = s.beta
-        if beta > 0.0 and not s.restart:
-            s.force.waxpy(-1.0, s.r_prev, s.r)
-            s.force.aypx(beta, s.r)
-            self._mass.apply_inverse(s.force, s.acc)
+        if s.beta > 0.0 and not s.restart:
+            s.work_force.waxpy(-1.0, s.r_prev, s.r)
+            s.work_force.aypx(s.beta, s.r)
+            s.force = s.work_force
         else:
-            s.r.copy(s.force)
-            self._mass.apply_inverse(s.r, s.acc)
+            s.force = s.r  # the residual itself, not a copy
+        self._mass.apply_inverse(s.force, s.acc)
         s.acc.scale(-1.0)
 
     def _start_from_rest(self, s: SolveState) -> None:

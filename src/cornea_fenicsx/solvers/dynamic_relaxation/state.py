@@ -69,7 +69,8 @@ class SolveState:
     p: PETSc.Vec = field(init=False)        # the momentum M v^{n−½}
     p_new: PETSc.Vec = field(init=False)    # M v^{n+½} (kinetic damping)
     work: PETSc.Vec = field(init=False)
-    force: PETSc.Vec = field(init=False)    # the step's force r + β(r − r_prev) (β = 0: r)
+    work_force: PETSc.Vec = field(init=False)  # r + β(r − r_prev), where β is on
+    force: Optional[PETSc.Vec] = None       # the step's force: work_force, or r itself
     # the iterate
     it: int = 0
     rnorm: float = float("nan")
@@ -93,12 +94,12 @@ class SolveState:
 
     def __post_init__(self):
         self.u_entry = self.u.copy()
-        self.r, self.r_prev, self.acc, self.v, self.v_new, self.p, self.p_new, self.work, self.force = (
+        self.r, self.r_prev, self.acc, self.v, self.v_new, self.p, self.p_new, self.work, self.work_force = (
             self.u.duplicate() for _ in range(9))
 
     def destroy(self) -> None:
         for x in (self.u_entry, self.r, self.r_prev, self.acc, self.v, self.v_new, self.p,
-                  self.p_new, self.work, self.force):
+                  self.p_new, self.work, self.work_force):
             x.destroy()
 
     def set_kinetic_energy(self) -> None:
