@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from pathlib import Path
@@ -219,5 +220,28 @@ def main(argv=None) -> int:
         return _abort_others(err)
 
 
+def entry() -> None:
+    """The `cornea` console script: `main`, then the process ends at once (`end_process`)."""
+    end_process(main())
+
+
+def end_process(status: int) -> None:
+    """Flush, finalise PETSc and MPI, and end the process without Python's own tear-down.
+
+    Every result is written, closed and renamed by the time `main` returns. What the tear-down
+    would add is freeing the model's dolfinx and PETSc objects one by one: a fixed ~0.25 s of
+    every run, an eighth of the demo's (docs/performance.md). PETSc's finalisation still runs
+    (so `-log_view` prints) and so does MPI's (so mpirun sees every rank end cleanly)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    petsc = sys.modules.get("petsc4py.PETSc")
+    if petsc is not None:
+        petsc._finalize()  # what petsc4py's own exit hook calls
+    mpi = sys.modules.get("mpi4py.MPI")
+    if mpi is not None and mpi.Is_initialized() and not mpi.Is_finalized():
+        mpi.Finalize()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

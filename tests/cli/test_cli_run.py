@@ -156,3 +156,19 @@ def test_quarter_fields_show_the_whole_cornea(small_runs):
             np.testing.assert_allclose(a[name], b[name], rtol=1e-7, atol=1e-10, err_msg=f"{pattern}: {name}")
     assert (quarter / "fields" / "displacement.bp").is_dir()
     assert json.loads((quarter / "summary.json").read_text())["mirrored"] is True
+
+
+def test_the_command_line_ends_the_process_after_petsc_and_mpi_finalise(tmp_path):
+    """`cornea` ends its process itself (cli.end_process, skipping Python's tear-down), but only
+    after PETSc's and MPI's finalisation: PETSc's -log_view still prints its summary, on 2 ranks
+    mpirun sees both end cleanly, and the status is the command's."""
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL.format(symmetry="quarter"))
+    for ranks in (1, 2):
+        res = _cornea("run", str(scene), "-o", str(tmp_path / f"r{ranks}"), "--quiet", ranks=ranks,
+                      env={"PETSC_OPTIONS": "-log_view"})
+        assert res.returncode == 0, res.stderr
+        assert res.stdout.count("PETSc Performance Summary") == 1, res.stdout[-2000:]
+        assert f"with {ranks} process" in res.stdout
+    bad = _cornea("run", str(scene), "-o", str(tmp_path / "bad"), "--set", "loading.steps=0")
+    assert bad.returncode == 2 and not (tmp_path / "bad").exists()
