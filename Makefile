@@ -17,7 +17,14 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	@touch $(STAMP)
 
-demo: $(STAMP)
+# The package's bytecode, compiled when a source changes: Python would write it on first import,
+# but not where PYTHONDONTWRITEBYTECODE is set, and then every run compiles ~80 modules (~0.1 s).
+BYTECODE := $(VENV)/.bytecode
+$(BYTECODE): $(STAMP) $(shell find src -name '*.py')
+	@$(PY) -m compileall -q src/cornea_fenicsx
+	@touch $(BYTECODE)
+
+demo: $(STAMP) $(BYTECODE)
 	$(VENV)/bin/cornea run demos/healthy-inflation.toml -o results/healthy-inflation
 	@echo "results in results/healthy-inflation (summary.json, curve.csv, iop_apex.png, si_profile.png, fields/)"
 

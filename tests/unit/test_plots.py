@@ -50,11 +50,31 @@ def test_a_kept_figure_redraws_as_a_new_one(layout, tmp_path):
         first[k] = _pixels(tmp_path / f"first{k}.png")
     plots._KEPT.clear()
     order = list(range(len(FIGURES[layout])))
-    for k in order[::-1] + order:  # each drawn after the others, on the kept Figure
+    renders = []
+    for n, k in enumerate(order[::-1] + order):  # each drawn after the others, on the kept Figure
         draw = FIGURES[layout][k]
         draw(tmp_path / "again.png")
         assert np.array_equal(_pixels(tmp_path / "again.png"), first[k]), (layout, k)
+        if n == 0:  # count the full renders of the kept Figure from here on
+            (fig, *_), = plots._KEPT.values()
+            fig.canvas.draw = lambda draw=fig.canvas.draw: renders.append(1) or draw()
     assert len(plots._KEPT) == 1
+    if layout == "map":  # each of the three extents rendered once, then its background reused
+        assert len(renders) == 2
+
+
+def test_a_map_on_its_kept_background_equals_a_full_draw(tmp_path):
+    """The map's data, title, frames and colour bar drawn on a restored background give the
+    pixels a full draw of the same figure gives."""
+    plots._KEPT.clear()
+    FIGURES["map"][0](tmp_path / "first.png")  # leaves the background of the power maps' extent
+    FIGURES["map"][2](tmp_path / "blit.png")  # drawn on it
+    (fig, *axes), = plots._KEPT.values()
+    for artist in fig.findobj(lambda a: a.get_animated()):
+        artist.set_animated(False)
+    fig.canvas.draw()
+    full = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+    assert np.array_equal(_pixels(tmp_path / "blit.png"), full)
 
 
 def test_warm_up_writes_nothing_and_keeps_every_layout(tmp_path, monkeypatch):

@@ -199,22 +199,16 @@ def _draw_batch(parallel: int, jobs: list) -> None:
 
 def _serve(stream) -> None:
     """The worker's loop: draw each pickled (parallel, jobs) batch from `stream` until it ends."""
-    import time as _t
-    _log = open("/tmp/worker.log", "a")
-    _log.write(f"start {_t.time():.3f}\n"); _log.flush()
     from . import plots
-    _log.write(f"imported {_t.time():.3f}\n"); _log.flush()
-    plots.warm_up()
-    _log.write(f"warm {_t.time():.3f}\n"); _log.flush()  # matplotlib imported and the run's layouts drawn once while the parent solves
+
+    plots.warm_up()  # matplotlib imported and the run's layouts drawn once while the parent solves
 
     while True:
         try:
             parallel, jobs = pickle.load(stream)
         except EOFError:
             return
-        _log.write(f"got {len(jobs)} {_t.time():.3f}\n"); _log.flush()
         _draw_batch(parallel, jobs)
-        _log.write(f"done {_t.time():.3f}\n"); _log.flush()
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ figure twice to measure it, and a run's figures are the same every time."""
 from __future__ import annotations
 
 import io
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -90,12 +91,18 @@ def save_figure(fig, path: Path, tight: bool = True) -> None:
 
 def _rgb_png(fig) -> bytes:
     """The figure drawn at DPI on its Agg canvas, as an RGB PNG."""
-    from matplotlib import __version__
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
     fig.set_dpi(DPI)
     canvas.draw()
+    return _png_of_canvas(canvas)
+
+
+def _png_of_canvas(canvas) -> bytes:
+    """What the Agg canvas holds, as an RGB PNG."""
+    from matplotlib import __version__
+
     rgb = np.asarray(canvas.buffer_rgba())[..., :3]
     return png_bytes(rgb, f"matplotlib version{__version__}, https://matplotlib.org/")
 
@@ -118,9 +125,9 @@ def png_bytes(rgb: np.ndarray, software: str = "") -> bytes:
             + chunk(b"IDAT", zlib.compress(rows.tobytes(), 3)) + chunk(b"IEND", b""))
 
 
-def finish_map(fig, ax, path: Path, title: str) -> None:
-    """Label an en-face map (x NT, y SI, equal axes), title it and write it atomically. Ticks
-    every 2 mm: a map's time is mostly its ticks and their labels."""
+def label_map(ax, title: str) -> None:
+    """Label an en-face map (x NT, y SI, equal axes) and title it. Ticks every 2 mm: a map's
+    time is mostly its ticks and their labels."""
     from matplotlib.ticker import MultipleLocator
 
     for axis in (ax.xaxis, ax.yaxis):
@@ -129,7 +136,43 @@ def finish_map(fig, ax, path: Path, title: str) -> None:
     ax.set_xlabel("x, nasal-temporal (mm)")
     ax.set_ylabel("y, superior-inferior (mm)")
     ax.set_title(title)
+
+
+def finish_map(fig, ax, path: Path, title: str) -> None:
+    """Label a map (`label_map`) on a Figure of its own and write it atomically."""
+    label_map(ax, title)
     save_figure(fig, path, tight=False)
+
+
+# A kept map Figure's backgrounds: what does not change between maps of the same extent (the
+# frame, the x and y ticks and labels, the colour bar's frame), rendered once per process and
+# extent; the reference maps, drawn during the solve, leave them for the last level's maps.
+_BACKGROUNDS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _save_kept_map(fig, ax, cax, path: Path, title: str) -> None:
+    """Label the map and write it atomically: its background (see _BACKGROUNDS) restored, or
+    rendered if this extent is new, then the data, the title and the colour bar's ticks on it."""
+    label_map(ax, title)
+    # drawn on the background, by zorder as a full draw would, the frames last but for the title
+    # and legend: the data would cover half their lines' width
+    dynamic = [*ax.collections, *ax.lines, *ax.spines.values(), ax.title, *([ax.legend_] if ax.legend_ else [])]
+    bar = [*cax.collections, *cax.spines.values(), cax.yaxis]
+    for artist in dynamic + bar:
+        artist.set_animated(True)  # left out of canvas.draw(): the background
+    canvas = fig.canvas
+    key = (ax.get_xlim(), ax.get_ylim())  # (autoscaled to the data here)
+    ax.apply_aspect()  # the axes' box for these limits, as a draw would set it
+    backgrounds = _BACKGROUNDS.setdefault(fig, {})
+    if key in backgrounds:
+        canvas.restore_region(backgrounds[key])
+    else:
+        canvas.draw()
+        backgrounds[key] = canvas.copy_from_bbox(fig.bbox)
+    for axes, artists in ((ax, dynamic), (cax, bar)):
+        for artist in sorted(artists, key=lambda a: a.get_zorder()):
+            axes.draw_artist(artist)
+    atomic_write_bytes(path, _png_of_canvas(canvas))
 
 
 def plot_iop_apex(path: Path, steps: list[dict], title: str, limit_points=()) -> None:
@@ -224,7 +267,7 @@ def plot_power_map(path, power_map, title: str, marker=None) -> None:
     _colorbar(cax, cs, f"{power_map.kind} power (D)")
     if marker is not None:
         ax.plot(*marker, "k+", ms=12, mew=2)
-    finish_map(fig, ax, path, title)
+    _save_kept_map(fig, ax, cax, path, title)
 
 
 def plot_thickness_map(path, pachymetry, title: str,
@@ -238,7 +281,7 @@ def plot_thickness_map(path, pachymetry, title: str,
     thin = pachymetry.thinnest(zone_diameter_mm)
     ax.plot(thin.x_mm, thin.y_mm, "r+", ms=12, mew=2, label=f"thinnest {1000 * thin.thickness_mm:.1f} µm")
     ax.legend(loc="upper right", fontsize=8)
-    finish_map(fig, ax, path, title)
+    _save_kept_map(fig, ax, cax, path, title)
 
 
 def plot_fit(path: Path, data, result) -> None:
