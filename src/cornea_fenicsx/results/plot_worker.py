@@ -1,11 +1,12 @@
 """Figures drawn in worker processes beside the solve.
 
 A run's figures cost more than its solve if drawn in line: importing matplotlib alone takes
-about as long as the demo's ten Newton levels, and each map ~0.1 s (docs/performance.md). The
-solve uses one core per MPI rank, so on rank 0 a `Plotter` starts worker interpreters at the
-start of the run; they import matplotlib while the model is built and solved, draw the
-reference maps during the solve, and the figures of the last level while the run writes its
-tables. `close()` waits for them, so every figure exists when the run returns.
+about half as long as the demo's ten Newton levels (docs/performance.md). The solve uses one
+core per MPI rank, so on rank 0 a `Plotter` starts a worker interpreter as soon as the scene is
+valid (`start_plotter`, before this process imports dolfinx); it imports matplotlib while the
+model is built, draws the reference maps during the solve, then warms the layouts they did not
+(`warm_up`), and draws the figures of the last level while the run writes its tables.
+`close()` waits for them, so every figure exists when the run returns.
 
 A worker is `python -m cornea_fenicsx.results.plot_worker` with CORNEA_PLOT_WORKER=1 in its
 environment, which makes the package skip the MPI/PETSc bootstrap (`cornea_fenicsx/__init__`):
@@ -40,6 +41,12 @@ def drawing_processes(mpi_ranks: int) -> int:
     if WORKERS_ENV in os.environ:
         return max(int(os.environ[WORKERS_ENV]), 0)
     return min(4, max(1, (os.cpu_count() or 1) - (mpi_ranks - 1)))
+
+
+def start_plotter(enabled: bool, mpi_ranks: int) -> "Plotter | None":
+    """A run's Plotter, its worker started now (None where `enabled` is False: no figures, or
+    not rank 0)."""
+    return Plotter(drawing_processes(mpi_ranks) > 0) if enabled else None
 
 
 class _Worker:
@@ -113,6 +120,12 @@ class Plotter:
                 self._worker = _Worker()
             except OSError:  # no process to be had (limits, a sandbox): the same figures, in line
                 self._worker = None
+
+    def warm_up(self) -> None:
+        """Draw the kept layouts that no figure drew yet once, to no file, after the figures
+        submitted so far: the figures the run waits for at its end are then redraws."""
+        if self._worker is not None:
+            self._worker.jobs.put(_WARM_UP)
 
     def submit(self, function: str, *args) -> None:
         """Draw `function(*args)`, in the background: for figures the run does not wait for."""
@@ -197,18 +210,22 @@ def _draw_batch(parallel: int, jobs: list) -> None:
         raise PlotFailure(f"{len(failed)} forked drawing process(es) failed")
 
 
+_WARM_UP = (0, [])  # the batch that asks the worker to warm its layouts (Plotter.warm_up)
+
+
 def _serve(stream) -> None:
     """The worker's loop: draw each pickled (parallel, jobs) batch from `stream` until it ends."""
-    from . import plots
-
-    plots.warm_up()  # matplotlib imported and the run's layouts drawn once while the parent solves
+    from . import plots  # matplotlib imported while the parent builds the model
 
     while True:
         try:
             parallel, jobs = pickle.load(stream)
         except EOFError:
             return
-        _draw_batch(parallel, jobs)
+        if jobs:
+            _draw_batch(parallel, jobs)
+        else:
+            plots.warm_up()
 
 
 if __name__ == "__main__":

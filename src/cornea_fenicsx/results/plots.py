@@ -59,9 +59,11 @@ def kept_figure(layout: str):
 
 
 def warm_up() -> None:
-    """Draw each kept layout once, to no file, so that its ticks and renderer exist: the plot
-    worker does it while the model is built."""
+    """Draw each kept layout that no figure drew yet once, to no file, so that its ticks and
+    renderer exist: the plot worker does it while the model is solved."""
     for layout in _LAYOUTS:
+        if layout in _KEPT:
+            continue
         fig, ax, *_ = kept_figure(layout)
         ax.plot([-4.0, 4.0], [-4.0, 4.0])
         fig.canvas.draw()

@@ -60,14 +60,25 @@ def mesh(n_meridian, n_layers, symmetry, thickness_mm=None, output: Path | None 
 
 def run(scene_path: Path, overrides, outdir: Path | None, restart_dir: Path | None, quiet: bool, comm):
     """`cornea run`: (summary, output directory); prints the chosen mesh when 'auto' chose it."""
-    from .run import Job, read_restart
+    from ..results.plot_worker import start_plotter
 
     scene, _ = _scene(scene_path, overrides, comm)
-    restart = None if restart_dir is None else read_restart(restart_dir, scene)
-    outdir = outdir or restart_dir or Path("results") / scene_path.stem
-    if "auto" in (scene.mesh.symmetry, scene.mesh.resolution) and comm.rank == 0 and not quiet:
-        print(f"mesh: {scene.describe_mesh()}")
-    return Job(scene, outdir, comm, quiet=quiet, restart=restart).run(), outdir
+    # the plot worker starts before this process imports dolfinx (with .run): it has imported
+    # matplotlib by the time the reference maps are known
+    plotter = start_plotter(comm.rank == 0 and scene.output.plots, comm.size)
+    try:
+        from .run import Job, read_restart
+
+        restart = None if restart_dir is None else read_restart(restart_dir, scene)
+        outdir = outdir or restart_dir or Path("results") / scene_path.stem
+        if "auto" in (scene.mesh.symmetry, scene.mesh.resolution) and comm.rank == 0 and not quiet:
+            print(f"mesh: {scene.describe_mesh()}")
+        job = Job(scene, outdir, comm, quiet=quiet, restart=restart, plotter=plotter)
+    except BaseException:
+        if plotter is not None:
+            plotter.abort()
+        raise
+    return job.run(), outdir
 
 
 def export(scene_path: Path, overrides, output: Path) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import InputError, SolverFailure
 from ..results import files as out
-from ..results.plot_worker import Plotter, drawing_processes
+from ..results.plot_worker import drawing_processes, start_plotter
 from ..results.plots import CLINICAL_MAPS
 from ..results.mirror import mirror_vectors, whole_grid
 from ..results.restart import RestartState, load_restart, write_restart
@@ -62,8 +62,11 @@ def read_restart(directory: Path, scene: Scene) -> RestartState:
 class Job:
     """One run of a scene into an output directory (optionally resumed from a restart file)."""
 
-    def __init__(self, scene: Scene, outdir: Path, comm, quiet: bool = False, restart=None):
+    def __init__(self, scene: Scene, outdir: Path, comm, quiet: bool = False, restart=None, plotter=None):
+        """plotter: the run's `start_plotter`, if the caller started it earlier (the Job then owns
+        it); else the run starts its own."""
         self.scene, self.outdir, self.comm, self.quiet = scene, Path(outdir), comm, quiet
+        self.plotter = plotter
         self.rank0 = comm.rank == 0
         self.restart = restart
         self.steps: list[dict] = [] if restart is None else list(restart.steps)
@@ -86,9 +89,11 @@ class Job:
             self.timings[key] += time.perf_counter() - t0
 
     def run(self) -> dict:
-        # the plot workers start first: they import matplotlib while the model is built
+        # the plot worker starts first (if the caller did not): it imports matplotlib while the
+        # model is built
         self.drawing = drawing_processes(self.comm.size)
-        self.plotter = Plotter(self.drawing > 0) if self.rank0 and self.scene.output.plots else None
+        if self.plotter is None:
+            self.plotter = start_plotter(self.rank0 and self.scene.output.plots, self.comm.size)
         try:
             with self._timed("model_s"):
                 self.model = model = build_model(self.scene, self.comm)
@@ -144,6 +149,8 @@ class Job:
                 self._reference_state = self._clinical_state(None)
                 if self.plotter is not None:
                     self.plotter.submit_batch(self._map_jobs("reference", self._reference_state))
+            if self.plotter is not None:
+                self.plotter.warm_up()  # the layouts the reference maps did not draw
             self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
         method = scene.solver.method
         progress = Progress(None if method == "arc-length" else len(levels), self.rank0 and not self.quiet)
@@ -343,10 +350,10 @@ class Job:
 
     def _map_jobs(self, label: str, state) -> list:
         """The plot jobs of a clinical state's maps (none for a fit's error), with their costs
-        relative to a line plot's (measured: a power map ~0.06 s, pachymetry ~0.05 s, a line plot ~0.036 s)."""
+        relative to a line plot's (measured on a kept background: a power map ~1.1, pachymetry ~0.95)."""
         if not isinstance(state, tuple):
             return []
-        cost = {"axial": 1.6, "tangential": 1.7, "pachymetry": 1.4}
+        cost = {"axial": 1.05, "tangential": 1.15, "pachymetry": 0.95}
         return [("plot_clinical_map", (self.outdir, label, state, kind), cost[kind]) for kind in CLINICAL_MAPS]
 
     def _clinical_state(self, displacement):
