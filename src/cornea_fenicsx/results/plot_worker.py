@@ -21,7 +21,9 @@ from __future__ import annotations
 import os
 import pickle
 import queue
+import select
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -74,7 +76,8 @@ class _Worker:
         stdin = self.process.stdin
         try:
             while (job := self.jobs.get()) is not None:
-                pickle.dump(job, stdin, protocol=pickle.HIGHEST_PROTOCOL)
+                data = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+                stdin.write(struct.pack(_FRAME, len(data)) + data)  # framed: see _receive
                 stdin.flush()
         except (BrokenPipeError, OSError):
             pass  # the worker died: close() reports its error
@@ -211,25 +214,43 @@ def _draw_batch(parallel: int, jobs: list) -> None:
 
 
 _WARM_UP = (0, [])  # the batch that asks the worker to warm its layouts (Plotter.warm_up)
+_FRAME = "<Q"  # each batch is its pickle's length, then the pickle
 
 
-def _serve(stream) -> None:
-    """The worker's loop: draw each pickled (parallel, jobs) batch from `stream` until it ends."""
+def _receive(fd: int):
+    """The next batch from the pipe `fd`, or None at its end. Read unbuffered, so that
+    `_pending` sees whether another batch is waiting."""
+    def read(n):
+        data = b""
+        while len(data) < n and (chunk := os.read(fd, n - len(data))):
+            data += chunk
+        return data
+
+    head = read(struct.calcsize(_FRAME))
+    if not head:
+        return None
+    return pickle.loads(read(struct.unpack(_FRAME, head)[0]))
+
+
+def _pending(fd: int) -> bool:
+    return bool(select.select([fd], [], [], 0)[0])
+
+
+def _serve(fd: int) -> None:
+    """The worker's loop: draw each (parallel, jobs) batch from the pipe `fd` until it ends. A
+    warm-up is skipped when a batch already waits: drawing it warms its layouts anyway."""
     from . import plots  # matplotlib imported while the parent builds the model
 
-    while True:
-        try:
-            parallel, jobs = pickle.load(stream)
-        except EOFError:
-            return
+    while (batch := _receive(fd)) is not None:
+        parallel, jobs = batch
         if jobs:
             _draw_batch(parallel, jobs)
-        else:
+        elif not _pending(fd):
             plots.warm_up()
 
 
 if __name__ == "__main__":
-    _serve(sys.stdin.buffer)
+    _serve(sys.stdin.fileno())
     # every figure is written (atomically) and nothing else is pending: skip the interpreter's
     # tear-down of matplotlib's modules, ~0.1 s the run would wait for
     sys.stderr.flush()
