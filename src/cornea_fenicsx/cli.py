@@ -221,17 +221,27 @@ def main(argv=None) -> int:
 
 
 def entry() -> None:
-    """The `cornea` console script: `main`, then the process ends at once (`end_process`)."""
-    end_process(main())
+    """The `cornea` console script: `main`, then the process ends at once (`end_process`),
+    unless a profiler or a coverage tool watches it: they write their results at exit."""
+    status = main()
+    if _observed():
+        sys.exit(status)
+    end_process(status)
+
+
+def _observed() -> bool:
+    monitoring = getattr(sys, "monitoring", None)
+    return (sys.getprofile() is not None or sys.gettrace() is not None
+            or (monitoring is not None and any(monitoring.get_tool(k) for k in range(6))))
 
 
 def end_process(status: int) -> None:
     """Flush, finalise PETSc and MPI, and end the process without Python's own tear-down.
 
     Every result is written, closed and renamed by the time `main` returns. What the tear-down
-    would add is freeing the model's dolfinx and PETSc objects one by one: a fixed ~0.25 s of
-    every run, an eighth of the demo's (docs/performance.md). PETSc's finalisation still runs
-    (so `-log_view` prints) and so does MPI's (so mpirun sees every rank end cleanly)."""
+    would add is freeing the model's dolfinx and PETSc objects one by one: ~0.13 s of every run
+    (docs/performance.md). PETSc's finalisation still runs (so `-log_view` prints) and so does
+    MPI's (so mpirun sees every rank end cleanly)."""
     sys.stdout.flush()
     sys.stderr.flush()
     petsc = sys.modules.get("petsc4py.PETSc")

@@ -172,3 +172,13 @@ def test_the_command_line_ends_the_process_after_petsc_and_mpi_finalise(tmp_path
         assert f"with {ranks} process" in res.stdout
     bad = _cornea("run", str(scene), "-o", str(tmp_path / "bad"), "--set", "loading.steps=0")
     assert bad.returncode == 2 and not (tmp_path / "bad").exists()
+
+
+def test_a_profiled_command_line_exits_normally_and_the_profile_is_written(tmp_path):
+    """Under a profiler `cornea` leaves through Python's own exit, where the profiler writes."""
+    profile = tmp_path / "cornea.prof"
+    res = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(profile), "-m", "cornea_fenicsx.cli",
+                          "check", str(ROOT / "demos" / "healthy-inflation.toml")],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "valid" in res.stdout and profile.stat().st_size > 0
