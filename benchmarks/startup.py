@@ -75,6 +75,8 @@ def worktree(rev: str) -> Path:
     if not path.exists():
         subprocess.run(["git", "worktree", "add", "--detach", str(path), sha], cwd=ROOT, check=True,
                        capture_output=True)
+    # its bytecode too, as `make demo` compiles the current tree's: both then start alike
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(path / "src")], check=True)
     return path
 
 
