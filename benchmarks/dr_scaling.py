@@ -54,6 +54,9 @@ METHODS = {
                                        "solver.dynamic_relaxation.stiffness_damping=0"],
     "dr-multigrid-stiffness": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                                     "solver.dynamic_relaxation.stiffness_damping=0.25"],
+    # the V-cycle without the exact solve of the damaged region (as before it, on keratoconus)
+    "dr-multigrid-no-region": DR + ['solver.dynamic_relaxation.mass="multigrid"',
+                                    "solver.dynamic_relaxation.damaged_region_solve=false"],
 }
 MESHES = [(26, 3), (60, 5), (120, 5)]
 LARGE = (236, 5)  # 254,898 dofs (quarter): --large

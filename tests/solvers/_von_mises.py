@@ -108,6 +108,9 @@ class VonMisesTruss:
     def column_blocks(self):
         return np.arange(self.lo, self.hi) // 3
 
+    def damaged_dofs(self):
+        return np.zeros(0, dtype=np.int64)  # no soft region
+
     # -- the truss element -------------------------------------------------------------------
     def _assemble(self, xg, want_tangent):
         """Global internal force (12,) and tangent (12, 12) from the truss element, scattered

@@ -202,6 +202,18 @@ class CorneaModel(ModelObservables):
         key[other] = (grid.params.n_meridian + 1) ** 2 + imap.local_range[0] + np.nonzero(other)[0]
         return np.repeat(key, bs)
 
+    def damaged_dofs(self) -> np.ndarray:
+        """Global indices of the owned dofs of the nodes where the damage field is > 0 (at
+        their reference in-plane position); none without damage. DR's V-cycle solves them
+        exactly (solvers/dynamic_relaxation/region_smoother.py)."""
+        imap, bs = self.V.dofmap.index_map, self.V.dofmap.index_map_bs
+        if not self.damage.active:
+            return np.zeros(0, dtype=np.int64)
+        g = self.dofmap.node_of_dof[: imap.size_local]
+        xy = self.cmesh.grid.nodes[np.maximum(g, 0), :2]
+        blocks = np.nonzero((self.damage.at(xy[:, 0], xy[:, 1]) > 0.0) & (g >= 0))[0]
+        return (bs * (imap.local_range[0] + blocks[:, None]) + np.arange(bs)).ravel().astype(np.int64)
+
     def damage_function(self):
         """The damage field d as a scalar Function in the displacement's degree (for output)."""
         return damage_field(self.cmesh, self.params.degree, self.damage)

@@ -28,6 +28,8 @@ class Model(Protocol):
     external_force_norm()  ||F_ext||_2 at the current state (the convergence scale of DR)
     rigid_body_modes()   (PETSc NullSpace, storage to keep alive): the near-nullspace of GAMG
     column_blocks()      a global block id per owned dof (the block mass of DR)
+    damaged_dofs()       global indices of the owned dofs of a soft (damaged) region, maybe
+                         none (DR's V-cycle solves them exactly)
     """
 
     comm: object
@@ -45,3 +47,4 @@ class Model(Protocol):
     def external_force_norm(self) -> float: ...
     def rigid_body_modes(self): ...
     def column_blocks(self) -> np.ndarray: ...
+    def damaged_dofs(self) -> np.ndarray: ...

@@ -3,6 +3,8 @@
 Each user level (an output step) is approached from the last converged IOP by sub-increments:
 a failed increment is halved (at most `max_cutbacks` times in a row) and retried from the last
 converged state; an increment that converged easily grows by `growth` for the next sub-step.
+What "easily" means is the solver's: a solver with an `easy_iterations` attribute sets it
+(None: every converged sub-step; dynamic relaxation), else `ramp`'s argument (Newton's 4).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ class StepResult:
 
 
 class StepSolver(Protocol):
+    """solve_step() at the model's current load; optionally `easy_iterations` (module docstring)."""
+
     def solve_step(self) -> StepResult: ...
 
 
@@ -59,6 +63,7 @@ def ramp(levels, set_iop: Callable[[float], None], solver: StepSolver, max_cutba
     converged sub-step (the solver restores it on failure). A level needing more than
     `max_substeps` solves (converged or not) fails too: the model is creeping, not converging."""
     records = []
+    easy_iterations = getattr(solver, "easy_iterations", easy_iterations)
     current = start_iop
     increment = start_increment  # a restart passes the increment the interrupted run had reached
     for target in levels:
@@ -81,7 +86,7 @@ def ramp(levels, set_iop: Callable[[float], None], solver: StepSolver, max_cutba
                 norms.extend(result.residual_norms)
                 extra.append(result.extra)
                 cutbacks_in_row = 0
-                if result.iterations <= easy_iterations:
+                if easy_iterations is None or result.iterations <= easy_iterations:
                     increment *= growth
                 continue
             cutbacks += 1

@@ -39,6 +39,7 @@ from petsc4py import PETSc
 from .. import petsc_options
 from .mass import ScaledMass, assemble_tangent
 from .options import DynamicRelaxationOptions
+from .region_smoother import solve_region_in_finest_smoother
 
 # The V-cycle. SOR (PETSc's local symmetric sweep) inside the default Chebyshev level solver:
 # a symmetric smoother, and on the cornea 8x fewer DR iterations than GAMG's default Jacobi
@@ -60,19 +61,35 @@ class MultigridMass(ScaledMass):
 
     tangent(u, K)   fills the caller's ``tangent_matrix`` K at u.
     near_nullspace  the rigid-body modes (a PETSc NullSpace), or None.
-    It owns its KSP (and so the V-cycle); ``close()`` destroys it.
+    region_dofs     global indices of this rank's dofs the finest smoother solves exactly
+                    (`region_smoother.py`; with ``damaged_region_solve``), or None.
+    It owns its KSP (and so the V-cycle) and the region's IS; ``close()`` destroys them.
     """
 
     def __init__(self, options: DynamicRelaxationOptions, tangent, tangent_matrix: PETSc.Mat,
-                 near_nullspace: Optional[PETSc.NullSpace] = None):
+                 near_nullspace: Optional[PETSc.NullSpace] = None,
+                 region_dofs: Optional[np.ndarray] = None):
         super().__init__(options)  # scale: c in M = c B⁻¹
         self.tangent, self.K = tangent, tangent_matrix
         self.near_nullspace = near_nullspace
+        self.region = self._region(region_dofs)
         self.prefix = petsc_options.unique_prefix("dr_multigrid")
         self._ksp: Optional[PETSc.KSP] = None
         self.diag = None  # no diagonal to show: M is not formed
         self._vectors = None  # the layout the mass was made for
         self._stiffenings = 0  # `stiffen` calls since the last V-cycle
+
+    def _region(self, dofs) -> Optional[PETSc.IS]:
+        """The region's IS: all its dofs on rank 0, none elsewhere (one exact block solve is a
+        projection, blocks on several ranks summed would not be); None where the region is
+        empty (decided collectively)."""
+        comm = self.K.getComm().tompi4py()
+        local = np.zeros(0, dtype=PETSc.IntType) if dofs is None else np.asarray(dofs, dtype=PETSc.IntType)
+        if not self.options.damaged_region_solve or comm.allreduce(len(local)) == 0:
+            return None
+        parts = comm.gather(local, root=0)
+        block = np.sort(np.concatenate(parts)).astype(PETSc.IntType) if comm.rank == 0 else local[:0]
+        return PETSc.IS().createGeneral(block, comm=PETSc.COMM_SELF)
 
     @property
     def stability_bound(self) -> float:
@@ -122,6 +139,8 @@ class MultigridMass(ScaledMass):
         ksp.setOperators(self.K)
         with petsc_options.scoped(self.prefix, V_CYCLE_OPTIONS):
             ksp.setUp()  # GAMG reads its level options here
+        if self.region is not None:
+            solve_region_in_finest_smoother(ksp, self.region)
         o = self.options
         theta = self._lanczos_lambda_max(r) if o.mass_scale == "lanczos" else None
         theta = 1.0 if theta is None else theta
@@ -166,8 +185,9 @@ class MultigridMass(ScaledMass):
             x.destroy()
 
     def close(self) -> None:
-        if self._ksp is not None:
-            self._ksp.destroy()
-        self._ksp = None
+        for obj in (self._ksp, self.region):
+            if obj is not None:
+                obj.destroy()
+        self._ksp = self.region = None
         self.ready = False
 

@@ -75,6 +75,10 @@ class DynamicRelaxationOptions:
                        changed the stiffness); false: start a solve with the previous solve's
                        mass when there is one, relying on the mass_refresh rules (use with
                        "on-growth") to catch stiffening.
+    damaged_region_solve  for mass = "multigrid": true (the default) makes the V-cycle's
+                       finest smoother solve the dofs where the damage field is > 0 exactly
+                       (region_smoother.py: the bulk-only cone defeats SOR); no effect
+                       without damage.
     """
 
     time_step: float = 1.0
@@ -94,6 +98,7 @@ class DynamicRelaxationOptions:
     mass_per_solve: bool = True
     cfl_rule: str = "3d"
     stiffness_damping: Optional[float] = None
+    damaged_region_solve: bool = True
 
     def __post_init__(self):
         require_number(self.time_step, "time_step", "a finite number > 0", 0, lo_open=True)
@@ -126,6 +131,7 @@ class DynamicRelaxationOptions:
                 raise InputError("stiffness_damping", 'must be 0 with mass = "cfl" (a lumped mass '
                                  'the solver does not scale cannot make room for it)')
         require_bool(self.mass_per_solve, "mass_per_solve")
+        require_bool(self.damaged_region_solve, "damaged_region_solve")
 
     @property
     def stiffness_damping_auto(self) -> bool:

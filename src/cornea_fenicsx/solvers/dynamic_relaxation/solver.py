@@ -114,6 +114,8 @@ class DynamicRelaxation:
     mass_blocks      for mass="block": integer array, the global block id (≥ 0) of every local
                      (owned) dof; dofs with one id form one block, on whatever ranks they are.
     near_nullspace   for mass="multigrid": the rigid-body modes (a PETSc NullSpace) for GAMG.
+    region_dofs      for mass="multigrid": the global indices of this rank's dofs of a soft
+                     region the V-cycle solves exactly (`damaged_region_solve`), or None.
     """
 
     def __init__(self, residual: ResidualFn, tangent: Optional[TangentFn],
@@ -122,13 +124,14 @@ class DynamicRelaxation:
                  monitor: Optional[MonitorFn] = None,
                  tangent_matrix: Optional[PETSc.Mat] = None,
                  mass_blocks: Optional[np.ndarray] = None,
-                 near_nullspace: Optional[PETSc.NullSpace] = None):
+                 near_nullspace: Optional[PETSc.NullSpace] = None,
+                 region_dofs: Optional[np.ndarray] = None):
         if not isinstance(options, DynamicRelaxationOptions):
             raise InputError("options", "a DynamicRelaxationOptions")
         if options.mass == "multigrid":
             if tangent is None or tangent_matrix is None:
                 raise InputError("tangent", 'mass="multigrid" needs tangent and tangent_matrix')
-            self._mass = MultigridMass(options, tangent, tangent_matrix, near_nullspace)
+            self._mass = MultigridMass(options, tangent, tangent_matrix, near_nullspace, region_dofs)
         else:
             self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm

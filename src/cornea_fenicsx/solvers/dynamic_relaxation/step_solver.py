@@ -24,6 +24,12 @@ class RelaxationStepSolver:
     `close()` destroys the vectors and matrices it and its DR solver hold.
     """
 
+    # Every converged sub-step lets the load stepping grow the next one (`stepping.ramp`): DR's
+    # iterations grow with the log of a step's initial residual, its sub-steps' number with
+    # their inverse size, so after a cut-back the increment should come back (with Newton's
+    # rule, ≤ 4 iterations, it never did: a run cut back once crept on at a quarter step)
+    easy_iterations = None
+
     def __init__(self, model, options: DynamicRelaxationOptions = DynamicRelaxationOptions(),
                  monitor=None, predictor: bool = True):
         self.model, self.options = model, options
@@ -36,7 +42,8 @@ class RelaxationStepSolver:
             residual=model.residual, tangent=model.jacobian, options=options,
             comm=model.comm, cfl_mass=self._cfl, monitor=monitor, tangent_matrix=self._tangent,
             mass_blocks=model.column_blocks() if options.mass == "block" else None,
-            near_nullspace=self._nullspace)
+            near_nullspace=self._nullspace,
+            region_dofs=model.damaged_dofs() if options.mass == "multigrid" else None)
         self.x = model.create_vector()
         self.entry = model.create_vector()
 
