@@ -1,18 +1,21 @@
 """Scale: Newton's wall time and peak memory against the number of dofs, for each linear solver,
-from 8k to 1M dofs, with the fitted power laws and the mpirun -n 2 speed-up (issue 17).
+and the V-cycle dynamic relaxation's beside them, from 8k to 1M dofs, with the fitted power
+laws and the mpirun -n 2 speed-up (issues 17 and 20).
 
 Each case is one `cornea run` of the healthy scene, quarter model, N_L = 5, one IOP level
 (15 mmHg), outputs off, run and timed by benchmarks/_runner.py (wall time around the process,
 peak memory per rank). The linear solvers are the shipped "lu" (MUMPS) and "gmres-gamg"
 (GMRES + GAMG, ksp_rtol = linear_rtol = 1e-3); LU stops at 255k dofs (its factor at 1M would
-not fit). Rows are merged into benchmarks/out/scale.csv (cases not re-run are kept); the fits
+not fit). "dr-multigrid" is dynamic relaxation with the V-cycle mass and its defaults, to
+‖R‖ ≤ 1e-10 ‖F‖ (Newton's last, quadratic step ends below that: equal tolerance). Rows are merged into benchmarks/out/scale.csv (cases not re-run are kept); the fits
 are printed and drawn in docs/figures/scale.png:
 
     time ~ a N^p (solve: the level's own wall time), memory ~ c N^q, over N >= 10k dofs, 1 rank
 
 and the crossover N* where the two solvers' time fits meet (workflows/memory.py's "auto" uses it).
 
-    python benchmarks/scale.py [--only lu gmres-gamg speedup] [--sizes N_M ...] [--max-dofs N] [--plot-only] [--quick]
+    python benchmarks/scale.py [--only lu gmres-gamg dr-multigrid speedup] [--sizes N_M ...] [--max-dofs N]
+                               [--plot-only] [--quick]
 """
 
 from __future__ import annotations
@@ -37,7 +40,10 @@ SPEEDUP_N_M = (236, 472)                   # the mpirun -n 2 runs
 FIT_MIN_DOFS = 10_000
 FIELDS = ["case", "solver", "n_meridian", "n_layers", "ranks", "dofs", "status", "wall_s", "solve_s",
           "newton_iterations", "krylov_iterations", "krylov_per_newton", "peak_GiB_per_rank",
-          "peak_GiB_total", "apex_mm"]
+          "peak_GiB_total", "apex_mm", "dr_iterations"]
+SOLVERS = ("lu", "gmres-gamg", "dr-multigrid")
+DR = ['solver.method="dynamic-relaxation"', 'solver.dynamic_relaxation.mass="multigrid"',
+      "solver.dynamic_relaxation.rtol=1e-10"]
 
 
 def dofs_of(n_meridian: int, n_layers: int = N_LAYERS) -> int:
@@ -47,15 +53,19 @@ def dofs_of(n_meridian: int, n_layers: int = N_LAYERS) -> int:
 def run_case(solver: str, n_m: int, ranks: int) -> dict:
     name = f"{solver}-{n_m}x{N_LAYERS}-n{ranks}"
     overrides = [f"mesh.n_meridian={n_m}", f"mesh.n_layers={N_LAYERS}", 'mesh.symmetry="quarter"',
-                 f'solver.newton.linear_solver="{solver}"', "loading.iop_mmHg=[15.0]"]
+                 "loading.iop_mmHg=[15.0]"]
+    overrides += DR if solver == "dr-multigrid" else [f'solver.newton.linear_solver="{solver}"']
     r = run_cornea(SCENE, overrides, OUT / f"scale-{name}", ranks=ranks, timeout_s=6 * 3600)
     krylov = sum(e.get("linear_iterations", 0) for s in r["steps"] for e in s.get("solver", []))
+    newton = solver != "dr-multigrid"
     return {"case": name, "solver": solver, "n_meridian": n_m, "n_layers": N_LAYERS, "ranks": ranks,
             "dofs": r["dofs"], "status": r["status"], "wall_s": round(r["wall_s"], 2),
-            "solve_s": round(r["ramp_s"], 2), "newton_iterations": r["iterations"],
-            "krylov_iterations": krylov, "krylov_per_newton": round(krylov / max(r["iterations"], 1), 1),
+            "solve_s": round(r["ramp_s"], 2), "newton_iterations": r["iterations"] if newton else "",
+            "krylov_iterations": krylov if newton else "",
+            "krylov_per_newton": round(krylov / max(r["iterations"], 1), 1) if newton else "",
             "peak_GiB_per_rank": round(r["peak_rss_max_rank_mb"] / 1024, 3),
-            "peak_GiB_total": round(r["peak_rss_mb"] / 1024, 3), "apex_mm": r["apex_mm"]}
+            "peak_GiB_total": round(r["peak_rss_mb"] / 1024, 3), "apex_mm": r["apex_mm"],
+            "dr_iterations": "" if newton else r["iterations"]}
 
 
 def cases(only: list[str], max_dofs: float) -> list[tuple[str, int, int]]:
@@ -64,6 +74,8 @@ def cases(only: list[str], max_dofs: float) -> list[tuple[str, int, int]]:
         out += [("lu", n, 1) for n in SIZES if n <= LU_MAX_N_M]
     if "gmres-gamg" in only:
         out += [("gmres-gamg", n, 1) for n in SIZES]
+    if "dr-multigrid" in only:
+        out += [("dr-multigrid", n, 1) for n in SIZES]
     if "speedup" in only:
         out += [(s, n, 2) for n in SPEEDUP_N_M for s in ("lu", "gmres-gamg") if s != "lu" or n <= LU_MAX_N_M]
     return [c for c in out if dofs_of(c[1]) <= max_dofs]
@@ -80,7 +92,7 @@ def power_fit(points: list[tuple[float, float]]) -> tuple[float, float]:
 def fits(rows: list[dict]) -> dict:
     """{solver: {"time": (a, p), "memory": (c, q), "points": n}} over the serial runs >= FIT_MIN_DOFS."""
     out = {}
-    for solver in ("lu", "gmres-gamg"):
+    for solver in SOLVERS:
         ok = [r for r in rows if r["solver"] == solver and int(r["ranks"]) == 1 and r["status"] == "ok"
               and int(r["dofs"]) >= FIT_MIN_DOFS]
         if len(ok) >= 2:
@@ -90,11 +102,11 @@ def fits(rows: list[dict]) -> dict:
     return out
 
 
-def crossover(fit: dict) -> float | None:
-    """The dofs where the two solvers' time fits meet (None: no fit or parallel lines)."""
-    if "lu" not in fit or "gmres-gamg" not in fit:
+def crossover(fit: dict, first: str = "lu", second: str = "gmres-gamg") -> float | None:
+    """The dofs where two solvers' time fits meet (None: no fit or parallel lines)."""
+    if first not in fit or second not in fit:
         return None
-    (a1, p1), (a2, p2) = fit["lu"]["time"], fit["gmres-gamg"]["time"]
+    (a1, p1), (a2, p2) = fit[first]["time"], fit[second]["time"]
     return math.exp(math.log(a2 / a1) / (p1 - p2)) if p1 != p2 else None
 
 
@@ -107,6 +119,13 @@ def report(rows: list[dict]) -> dict:
     n_star = crossover(fit)
     if n_star:
         print(f"the time fits cross at N* = {n_star:,.0f} dofs")
+    for other in ("lu", "gmres-gamg"):
+        if "dr-multigrid" in fit and other in fit:
+            (a1, p1), (a2, p2) = fit["dr-multigrid"]["time"], fit[other]["time"]
+            n_dr = crossover(fit, "dr-multigrid", other)
+            where = f"at N = {n_dr:,.0f} dofs" if n_dr else "nowhere"
+            print(f"dr-multigrid against {other}: time ~ N^{p1:.2f} against N^{p2:.2f}; the fits meet {where}"
+                  f"; at 1M dofs the fits give {a1 * 1e6 ** p1 / (a2 * 1e6 ** p2):.2f}x its time")
     by = {(r["solver"], int(r["n_meridian"]), int(r["ranks"])): r for r in rows if r["status"] == "ok"}
     for (solver, n_m, ranks), r in sorted(by.items()):
         one = by.get((solver, n_m, 1))
@@ -122,7 +141,7 @@ def plot(rows: list[dict], path: Path) -> None:
     fit = fits(rows)
     fig = Figure(figsize=(10, 4.2))
     axes = [fig.add_axes((0.07, 0.13, 0.40, 0.78)), fig.add_axes((0.57, 0.13, 0.40, 0.78))]
-    colours = {"lu": "tab:blue", "gmres-gamg": "tab:red"}
+    colours = {"lu": "tab:blue", "gmres-gamg": "tab:red", "dr-multigrid": "tab:green"}
     for ax, key, label in ((axes[0], "solve_s", "solve wall time (s)"), (axes[1], "peak_GiB_per_rank", "peak memory per rank (GiB)")):
         for solver, colour in colours.items():
             for ranks, marker in ((1, "o"), (2, "s")):
@@ -152,7 +171,7 @@ def plot(rows: list[dict], path: Path) -> None:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--only", nargs="+", choices=["lu", "gmres-gamg", "speedup"], default=["lu", "gmres-gamg", "speedup"])
+    p.add_argument("--only", nargs="+", choices=[*SOLVERS, "speedup"], default=[*SOLVERS, "speedup"])
     p.add_argument("--max-dofs", type=float, default=math.inf, help="skip the cases above this size")
     p.add_argument("--sizes", nargs="+", type=int, default=list(SIZES), help="N_M values to run (of SIZES)")
     p.add_argument("--plot-only", action="store_true", help="chart and fits of benchmarks/out/scale.csv")
