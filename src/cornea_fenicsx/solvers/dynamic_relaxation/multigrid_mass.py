@@ -21,6 +21,8 @@ size, so neither do κ(M⁻¹K) nor the iteration count.
   Lanczos process of BK, in PETSc), from the sign pattern of the residual. On the cornea both
   give θ = 0.9999; the on-growth rule (a) of `solver.py` covers the state moving away from the
   tangent the V-cycle was built on, and a refresh re-uses GAMG's interpolation pattern.
+* **A damaged region** (d > 0, `damaged_region_solve`): the finest smoother also solves its
+  dofs exactly (`region_smoother.py`); a bulk-only cone otherwise leaves κ(BK) ~800.
 * **Partitions.** GAMG's aggregates depend on the partition, so under MPI M differs from the
   serial M: the converged answers agree to the tolerance, not the iterates to round-off.
 
