@@ -221,10 +221,11 @@ def _receive(fd: int):
     """The next batch from the pipe `fd`, or None at its end. Read unbuffered, so that
     `_pending` sees whether another batch is waiting."""
     def read(n):
-        data = b""
-        while len(data) < n and (chunk := os.read(fd, n - len(data))):
-            data += chunk
-        return data
+        chunks, got = [], 0  # (a pipe gives ≤ 64 KiB a read: joined once, not concatenated)
+        while got < n and (chunk := os.read(fd, n - got)):
+            chunks.append(chunk)
+            got += len(chunk)
+        return b"".join(chunks)
 
     head = read(struct.calcsize(_FRAME))
     if not head:

@@ -156,8 +156,8 @@ def _save_kept_map(fig, ax, cax, path: Path, title: str) -> None:
     """Label the map and write it atomically: its background (see _BACKGROUNDS) restored, or
     rendered if this extent is new, then the data, the title and the colour bar's ticks on it."""
     label_map(ax, title)
-    # drawn on the background, by zorder as a full draw would, the frames last but for the title
-    # and legend: the data would cover half their lines' width
+    # drawn on the background in zorder, as a full draw would: the frames after the data (which
+    # would cover half their lines' width), the legend after the frames
     dynamic = [*ax.collections, *ax.lines, *ax.spines.values(), ax.title, *([ax.legend_] if ax.legend_ else [])]
     bar = [*cax.collections, *cax.spines.values(), cax.yaxis]
     for artist in dynamic + bar:

@@ -15,8 +15,8 @@ Unset with the V-cycle mass, β is automatic: 0 until a window of BETA_WINDOW it
 mass made heavier to match (`_switch_on_stiffness_damping`). Only windows in the tail count
 (‖R‖ < TAIL ‖R⁰‖, a window after the last start from rest or change of mass): at 255k dofs
 the first sub-step's transient from the unloaded state looked over-damped and switched β on,
-costing 1.35× the iterations. Where κ is small the quotient is
-right without β and the lighter mass is the faster one.
+costing 1.35× the iterations. Where κ is small the quotient is right without β, and the
+lighter mass is the faster one.
 """
 
 from __future__ import annotations
