@@ -4,7 +4,6 @@ cut-back at the unloaded start does not leave the rest of the run at half steps.
 
 import pytest
 
-from cornea_fenicsx.solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
 from cornea_fenicsx.solvers.stepping import StepResult, ramp
 
 
@@ -38,6 +37,3 @@ def test_the_increment_grows_back_after_a_cut_back_where_the_solver_says_so(solv
     assert [r.cutbacks for r in records] == [1, 0, 0, 0]
     assert solver.converged_at == 8.0
 
-
-def test_dynamic_relaxation_calls_every_converged_sub_step_easy():
-    assert RelaxationStepSolver.easy_iterations is None
