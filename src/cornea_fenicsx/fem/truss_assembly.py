@@ -12,6 +12,10 @@ are zeroed in the values, leaving dolfinx's unit diagonal there untouched. Above
 DIRECT_INSERTION_ABOVE trusses on a rank the blocks are added into J directly instead
 (MatSetValuesLocal per block): ~5x slower to insert, but without T and PETSc's COO maps, which
 held ~20 % of a 255k-dof GMRES + GAMG run's peak memory (docs/performance.md).
+
+The 6x6 blocks are evaluated TANGENT_CHUNK trusses at a time, one law per chunk: the tangent
+of all trusses at once (the blocks and the kernel's temporaries, ~400 B a truss) was the peak
+of every large run, ~0.45 GiB above the assembled state at 255k dofs.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from .dofmap import GridDofMap, owned_grid_cells
 
 
 DIRECT_INSERTION_ABOVE = 250_000  # trusses on a rank (~100k dofs of the quarter model): beyond, memory first
+TANGENT_CHUNK = 1 << 16           # trusses whose 6x6 blocks are evaluated at once (~20 MB of blocks)
 
 
 class TrussAssembler:
@@ -60,25 +65,16 @@ class TrussAssembler:
         u = u_local.reshape(-1, 3)
         return self.X[:, 0] + u[self.dofs[:, 0]], self.X[:, 1] + u[self.dofs[:, 1]]
 
-    def _evaluate(self, u_local, want_tangent):
-        # a trial state far off (collagen's exp(k2 (lambda-1)^2) overflows) gives inf/nan on
-        # purpose: the solvers see a non-finite residual and cut back, so numpy need not warn
-        with np.errstate(over="ignore", invalid="ignore"):
-            return self._evaluate_unguarded(u_local, want_tangent)
-
-    def _evaluate_unguarded(self, u_local, want_tangent):
+    def stretch_and_force(self, u_local):
+        """Stretch λ and force P A (N) of every truss of this rank, in their own order."""
         xa, xb = self.positions(u_local)
-        n = len(self.L)
-        T_b = np.empty((n, 3))
-        K = np.empty((n, 6, 6)) if want_tangent else None
-        stretch, force = np.empty(n), np.empty(n)
+        stretch, force = np.empty(len(self.L)), np.empty(len(self.L))
         for mask, law in ((self.collagen, self.laws.collagen), (~self.collagen, self.laws.crosslink)):
-            r = truss_forces_and_tangents(xa[mask], xb[mask], self.L[mask], self.A[mask],
-                                          law.stress, law.stiffness, want_tangent)
-            T_b[mask], stretch[mask], force[mask] = r.T_b, r.stretch, r.force
-            if want_tangent:
-                K[mask] = r.K
-        return T_b, K, stretch, force
+            with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: _tangent_chunks
+                r = truss_forces_and_tangents(xa[mask], xb[mask], self.L[mask], self.A[mask],
+                                              law.stress, want_tangent=False)
+            stretch[mask], force[mask] = r.stretch, r.force
+        return stretch, force
 
     # -- residual ----------------------------------------------------------------------------
     def _setup_fast_residual(self) -> None:
@@ -104,7 +100,7 @@ class TrussAssembler:
     def add_residual(self, b_local: np.ndarray, u_local: np.ndarray) -> None:
         """b += internal truss forces (local ghosted array; the caller reverse-scatters).
 
-        The same forces as `_evaluate` (T_b = P A n on node b, −T_b on node a) by a leaner
+        The same forces as `truss_forces_and_tangents` (T_b = P A n on node b, −T_b on node a) by a leaner
         path: gathers with np.take, law evaluation on contiguous slices, one bincount."""
         d = np.take(u_local, self._flat_b) - np.take(u_local, self._flat_a)
         d = d.reshape(-1, 3)
@@ -113,7 +109,7 @@ class TrussAssembler:
         lam = length / self._L_sorted
         nc = self._n_collagen
         stress = np.empty_like(lam)
-        with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _evaluate
+        with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _tangent_chunks
             stress[:nc] = self.laws.collagen.stress(lam[:nc])
             stress[nc:] = self.laws.crosslink.stress(lam[nc:])
             d *= (stress * self._A_sorted / length)[:, None]  # T_b = P A (x_b − x_a)/l
@@ -129,10 +125,6 @@ class TrussAssembler:
             total += truss_energy(xa[mask], xb[mask], self.L[mask], self.A[mask], law.energy)
         return total
 
-    def stretch_and_force(self, u_local):
-        _, _, stretch, force = self._evaluate(u_local, want_tangent=False)
-        return stretch, force
-
     # -- tangent -----------------------------------------------------------------------------
     def _set_keep(self, bc_dofs_local: np.ndarray) -> None:
         """Which of the COO-ordered 6x6 entries lie outside Dirichlet rows and columns, and each
@@ -142,8 +134,26 @@ class TrussAssembler:
         is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
         is_bc[bc_dofs_local] = True
         fb = is_bc[self._flat]                                            # (t, 6)
-        self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1)
+        self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1, 36)
         self._local_rows = self._flat.astype(PETSc.IntType)  # (t, 6): one 6x6 block a truss
+
+    def _tangent_chunks(self, u_local):
+        """Yield (trusses, their 6x6 blocks as rows of 36, zero in Dirichlet rows and columns)
+        for chunks of at most TANGENT_CHUNK trusses of one law (after `_set_keep`)."""
+        nc, n = self._n_collagen, len(self.L)
+        for law, first, end in ((self.laws.collagen, 0, nc), (self.laws.crosslink, nc, n)):
+            for start in range(first, end, TANGENT_CHUNK):
+                idx = self._order[start:min(start + TANGENT_CHUNK, end)]
+                xa = self.X[idx, 0] + u_local.reshape(-1, 3)[self.dofs[idx, 0]]
+                xb = self.X[idx, 1] + u_local.reshape(-1, 3)[self.dofs[idx, 1]]
+                # a trial state far off (collagen's exp(k2 (λ-1)²) overflows) gives inf/nan on
+                # purpose: the solvers see a non-finite residual and cut back, so numpy need not warn
+                with np.errstate(over="ignore", invalid="ignore"):
+                    r = truss_forces_and_tangents(xa, xb, self.L[idx], self.A[idx], law.stress,
+                                                  law.stiffness, want_tangent=True)
+                blocks = r.K.reshape(len(idx), 36)
+                blocks *= self._keep[idx]
+                yield idx, blocks
 
     def _setup_coo(self, J) -> None:
         imap = self.V.dofmap.index_map
@@ -162,12 +172,13 @@ class TrussAssembler:
         """J += truss tangent, skipping Dirichlet rows and columns. J must be assembled."""
         if self._keep is None:
             self._set_keep(bc_dofs_local)
-        values = self.coo_values(u_local)
         if self.insert_directly:
-            rows = self._local_rows
-            J.setValuesLocalRCV(rows, rows, values.reshape(len(rows), 36), addv=PETSc.InsertMode.ADD_VALUES)
+            for idx, blocks in self._tangent_chunks(u_local):
+                rows = self._local_rows[idx]
+                J.setValuesLocalRCV(rows, rows, blocks, addv=PETSc.InsertMode.ADD_VALUES)
             J.assemble()
             return
+        values = self.coo_values(u_local)
         if self._coo is None:
             self._setup_coo(J)
         self._coo.setValuesCOO(values, addv=PETSc.InsertMode.INSERT_VALUES)
@@ -181,10 +192,10 @@ class TrussAssembler:
     def coo_values(self, u_local: np.ndarray) -> np.ndarray:
         """The 6x6 tangents in COO order (truss by truss, row-major), zero in Dirichlet rows and
         columns (after the first `add_tangent`, which sets the mask)."""
-        _, K, _, _ = self._evaluate(u_local, want_tangent=True)
-        values = K.reshape(-1)
-        values *= self._keep  # in place: at 1M dofs the values are 130 MB a rank
-        return values
+        values = np.empty((len(self.L), 36))
+        for idx, blocks in self._tangent_chunks(u_local):
+            values[idx] = blocks
+        return values.reshape(-1)
 
     def close(self) -> None:
         """Destroy the COO matrix of the tangent (built at the first `add_tangent`)."""
