@@ -372,10 +372,12 @@ def test_callback_exception_restores_u():
     assert np.array_equal(gather(u), u0)
 
 
-@pytest.mark.parametrize("mass", ["gershgorin", "block"])
-def test_non_finite_tangent_fails_cleanly_and_restores_u(mass):
-    """A collapsed state (NaN in the tangent) ends the solve with a reason on every rank, not
-    with numpy's LinAlgError from the block eigenvalues (a crash in the stability map)."""
+@pytest.mark.parametrize("mass,bad", [("gershgorin", "nan"), ("block", "nan"), ("multigrid", "nan"),
+                                      ("multigrid", "inf")])
+def test_non_finite_tangent_fails_cleanly_and_restores_u(mass, bad):
+    """A collapsed state (NaN or Inf in the tangent) ends the solve with a reason on every rank,
+    not with numpy's LinAlgError from the block eigenvalues (a crash in the stability map) or a
+    V-cycle built on NaN."""
     comm = PETSc.COMM_WORLD
     chain = fixed_fixed_chain(comm, n=10)
 
@@ -384,7 +386,7 @@ def test_non_finite_tangent_fails_cleanly_and_restores_u(mass):
         K.assemble()
         if comm.rank == comm.size - 1:  # one rank's rows only: the check must be collective
             lo, _ = K.getOwnershipRange()
-            K.setValue(lo, lo, float("nan"), addv=PETSc.InsertMode.INSERT_VALUES)
+            K.setValue(lo, lo, float(bad), addv=PETSc.InsertMode.INSERT_VALUES)
 
     opts = DynamicRelaxationOptions(mass=mass, mass_scale="lanczos" if mass == "block" else "bound")
     dr = DynamicRelaxation(chain.residual, tangent, opts, comm, tangent_matrix=chain.K,

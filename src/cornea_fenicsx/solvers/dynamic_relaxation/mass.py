@@ -80,16 +80,16 @@ def _abs_row_sums(ai: np.ndarray, av: np.ndarray) -> np.ndarray:
     return np.bincount(rows, weights=np.abs(av), minlength=nloc)
 
 
-def assemble_tangent(tangent: TangentFn, K: PETSc.Mat, u: PETSc.Vec):
-    """K = the tangent at u; its local CSR arrays. NonFiniteTangent on every rank if any rank's
-    has a NaN/Inf (a collapsed element: no mass can be built, the solve has failed)."""
+def assemble_tangent(tangent: TangentFn, K: PETSc.Mat, u: PETSc.Vec) -> None:
+    """K = the tangent at u. NonFiniteTangent on every rank if any rank's has a NaN/Inf (a
+    collapsed element: no mass can be built, the solve has failed). The test is K's Frobenius
+    norm (NaN and Inf propagate through its sum, reduced over the ranks), not a copy of its
+    CSR arrays: 12 bytes a nonzero, the peak of a V-cycle refresh at 255k dofs."""
     K.zeroEntries()
     tangent(u, K)
     K.assemble()
-    ai, aj, av = K.getValuesCSR()
-    if K.getComm().tompi4py().allreduce(not bool(np.isfinite(av).all()), op=MPI.LOR):
+    if not math.isfinite(K.norm(PETSc.NormType.FROBENIUS)):
         raise NonFiniteTangent("tangent is not finite")
-    return ai, aj, av
 
 
 class ScaledMass:
@@ -284,7 +284,9 @@ class FictitiousMass(ScaledMass):
         self._inv_diag.pointwiseDivide(self._inv_diag, self.diag)
 
     def _tangent_csr(self, u: PETSc.Vec):
-        return assemble_tangent(self.tangent, self.K, u)
+        """The tangent at u, assembled into K; its local CSR arrays."""
+        assemble_tangent(self.tangent, self.K, u)
+        return self.K.getValuesCSR()
 
     def _assemble_block(self, u: PETSc.Vec, bound: bool) -> None:
         """block = (s B, (s B)⁻¹) with s from the ∞-norm bound, or s = 1 (the bare blocks,
