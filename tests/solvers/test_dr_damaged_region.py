@@ -130,14 +130,15 @@ def test_the_region_solve_keeps_the_v_cycle_symmetric_and_bounded_and_conditions
             state.scale(1e-3)
             mass.assemble(state, keep[2])
             state.destroy()
-            block = mass._ksp.getPC().getMGSmoother(mass._ksp.getPC().getMGLevels() - 1).getPC()
-            assert block.getType() == "composite"
-            sub = block.getCompositePC(1).getASMSubKSP()[0].getOperators()[0]
-            expected = K.createSubMatrix(mass.region, mass.region) if K.getComm().size == 1 else None
-            if expected is not None:
-                expected.axpy(-1.0, sub)
-                assert expected.norm() <= 1e-12 * K.norm()
-                expected.destroy()
+            smoother = mass._ksp.getPC().getMGSmoother(mass._ksp.getPC().getMGLevels() - 1).getPC()
+            assert smoother.getType() == "python"
+            block, scale = smoother.getPythonContext()._ksp, K.norm()  # (norm: collective)
+            (expected,) = K.createSubMatrices([mass.region])  # collective too
+            if block is not None:  # the rank holding the region: its factored block is K's
+                (ai, aj, av), (bi, bj, bv) = (A.getValuesCSR() for A in (expected, block.getOperators()[0]))
+                assert np.array_equal(ai, bi) and np.array_equal(aj, bj)
+                assert np.abs(av - bv).max() <= 1e-12 * scale
+            expected.destroy()
         mass.close()
         for obj in (K, x, y, bx, by, rng, keep[0], keep[2]):
             obj.destroy()
