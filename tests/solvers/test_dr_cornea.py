@@ -27,6 +27,8 @@ from cornea_fenicsx.geometry.grid import MeshParameters
 from cornea_fenicsx.fem.mesh import create
 from cornea_fenicsx.fem.model import CorneaModel
 from cornea_fenicsx.solvers.dynamic_relaxation.cfl import cfl_mass_vector
+from cornea_fenicsx.solvers.dynamic_relaxation import multigrid_mass
+from cornea_fenicsx.solvers.dynamic_relaxation.multigrid_mass import BOUND_THETA
 from cornea_fenicsx.fem.parameters import ModelParameters
 from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from cornea_fenicsx.solvers.newton import NewtonSolver
@@ -100,39 +102,60 @@ MULTIGRID = {"mass": "multigrid", "mass_scale": "lanczos"}
 
 
 def test_multigrid_mass_matches_newton(newton_healthy):
-    """The V-cycle mass with its defaults (the bound λ_max(BK) ≤ 1, Rayleigh damping, the
-    automatic stiffness damping), serially and on 2 ranks (where GAMG aggregates per
-    partition): every level agrees with Newton as the other masses do, each in one solve. Its
-    M⁻¹K has κ ≈ 20 serially and ≈ 60 on 2 ranks (the column blocks': 675). On this coarse
-    mesh the first level shows the slow modes over-damped, and β = 0.25 is switched on for good."""
+    """The V-cycle mass with its defaults (the bound λ_max(BK) ≤ 1 with its margin θ = 1.2,
+    Rayleigh damping, the automatic stiffness damping), serially and on 2 ranks (where GAMG
+    aggregates per partition): every level agrees with Newton as the other masses do, each in
+    one solve. Its M⁻¹K has κ ≈ 20 serially and ≈ 60 on 2 ranks (the column blocks': 675);
+    on 2 ranks the first level shows the slow modes over-damped and β = 0.25 is switched on."""
     model = CorneaModel(_mesh(26))
     apex, fields, records = _ramp(model, _dr(model, mass="multigrid"), LEVELS)
     _assert_agrees(apex, fields, newton_healthy)
     assert all(r.substeps == 1 and r.cutbacks == 0 for r in records)
-    assert all(e["stiffness_damping"] == 0.25 for r in records for e in r.extra)
-    # M = c B⁻¹ with c = safety (1 + 2β) Δt²/4 = 1.3 · 1.5 / 4 once β is on (or heavier, where
-    # rule (a) saw stiffening)
-    assert all(1.95 / 4 * (1 - 1e-12) <= e["mass_scale"] < 1 for r in records for e in r.extra)
+    for e in (e for r in records for e in r.extra):
+        # M = c B⁻¹, c = safety (1 + 2β) θ Δt²/4: 1.1 · 1.2 / 4 without β, 1.3 · 1.5 · 1.2 / 4
+        # with β = 0.25 (or heavier, where rule (a) saw stiffening)
+        safety = 1.1 if e["stiffness_damping"] == 0 else 1.3 * (1 + 2 * e["stiffness_damping"])
+        assert safety * BOUND_THETA / 4 * (1 - 1e-12) <= e["mass_scale"] < 1, e
 
 
-def test_stiffness_damping_halves_the_v_cycle_iterations(newton_healthy):
-    """With the top of the spectrum damped by β (given, or the automatic one), the Rayleigh
-    quotient finds the slowest mode
-    instead of reading the top, and Rayleigh damping stops over-damping the slow modes: the
-    healthy ramp takes 1,043 iterations instead of 2,091 serially (1,501 on 2 ranks), although
-    the masses are (1 + 2β)·1.3/1.1 = 1.8x heavier. Both agree with Newton."""
-    counts, omegas = {}, {}
-    for beta in (0.0, 0.25, None):
+def _beta_counts(newton_healthy, betas):
+    """Iterations and the median Rayleigh ω₀Δt of the healthy ramp for each β (None: automatic)."""
+    counts, omegas, switched = {}, {}, {}
+    for beta in betas:
         model = CorneaModel(_mesh(26))
         apex, fields, records = _ramp(model, _dr(model, mass="multigrid", stiffness_damping=beta), LEVELS)
         _assert_agrees(apex, fields, newton_healthy)
         counts[beta] = sum(r.iterations for r in records)
         omegas[beta] = np.median([e["omega"] for r in records for e in r.extra])
+        switched[beta] = any(e["stiffness_damping"] > 0 for r in records for e in r.extra)
+    return counts, omegas, switched
+
+
+def test_stiffness_damping_halves_the_v_cycle_iterations_at_the_stability_edge(newton_healthy, monkeypatch):
+    """Without the margin (θ = 1: the mass puts the top of the spectrum at the stability edge)
+    the Rayleigh quotient reads the top and Rayleigh damping over-damps the slow modes. With the
+    top damped by β (given, or the automatic one) it finds the slowest mode: the healthy ramp
+    takes 1,043 iterations instead of 2,091 serially (1,501 on 2 ranks), although the masses are
+    (1 + 2β)·1.3/1.1 = 1.8x heavier. Both agree with Newton."""
+    monkeypatch.setattr(multigrid_mass, "BOUND_THETA", 1.0)
+    counts, omegas, _ = _beta_counts(newton_healthy, (0.0, 0.25, None))
     assert counts[0.25] < 0.75 * counts[0.0], counts
     assert counts[None] < 0.75 * counts[0.0], counts  # the automatic β, switched on at level 1
     # the Rayleigh ω₀Δt at the end of the levels: high in the spectrum without β (serially ~1.3–1.9;
     # ~0.7 on 2 ranks, where κ is larger), at its slow end with it
     assert omegas[0.25] < 0.5 * omegas[0.0] and omegas[0.25] < 0.5, omegas
+
+
+def test_the_margin_keeps_the_rayleigh_quotient_at_the_slow_end(newton_healthy):
+    """With θ = 1.2 the top of the spectrum sits below the stability edge, so serially the
+    Rayleigh quotient reads the slow end without β: the automatic β stays off and the ramp takes
+    617 iterations, against 1,043 with θ = 1 and β. On 2 ranks (κ ≈ 60) the slow modes are still
+    over-damped at first and the automatic β switches on: 1,244 iterations against 1,501."""
+    counts, omegas, switched = _beta_counts(newton_healthy, (None,))
+    if MPI.COMM_WORLD.size == 1:
+        assert not switched[None] and omegas[None] < 0.5 and counts[None] < 700, (counts, omegas)
+    else:
+        assert switched[None] and counts[None] < 1400, counts
 
 
 @pytest.mark.serial

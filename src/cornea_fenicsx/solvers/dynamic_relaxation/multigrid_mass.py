@@ -16,11 +16,13 @@ size, so neither do κ(M⁻¹K) nor the iteration count.
   within a solve the new M's momentum is unknown and the integration restarts from rest
   (``momentum`` returns False).
 * **Scale.** A symmetric V-cycle with a convergent smoother satisfies 0 < λ(BK) ≤ 1 (the
-  two-grid theory), so ``mass_scale = "bound"`` takes θ = 1 and M = safety·(Δt²/4)·B⁻¹.
+  two-grid theory), so ``mass_scale = "bound"`` takes θ = 1.2 (1 and a margin for the tissue
+  stiffening along the solve: BOUND_THETA) and M = safety·(Δt²/4)·θ·B⁻¹.
   ``"lanczos"`` estimates θ ≈ λ_max(BK) by ``lanczos_steps`` steps of preconditioned CG (the
-  Lanczos process of BK, in PETSc), from the sign pattern of the residual. On the cornea both
-  give θ = 0.9999; the on-growth rule (a) of `solver.py` covers the state moving away from the
-  tangent the V-cycle was built on, and a refresh re-uses GAMG's interpolation pattern.
+  Lanczos process of BK, in PETSc), from the sign pattern of the residual: on the cornea
+  θ = 0.9999, the tangent's bound without the margin. The on-growth rule (a) of `solver.py`
+  covers the state moving further from the tangent the V-cycle was built on, and a refresh
+  re-uses GAMG's interpolation pattern.
 * **A damaged region** (d > 0, `damaged_region_solve`): the finest smoother also solves its
   dofs exactly (`region_smoother.py`); a bulk-only cone otherwise leaves κ(BK) ~800.
 * **Partitions.** GAMG's aggregates depend on the partition, so under MPI M differs from the
@@ -55,6 +57,15 @@ V_CYCLE_OPTIONS = {
 
 
 MAX_STIFFENINGS = 3  # heavier masses (rule (a)) before a new V-cycle
+# θ of mass_scale = "bound": the two-grid bound λ(BK) ≤ 1 of the tangent the V-cycle was built
+# on, plus 20 % for the collagen stiffening along the solve (exp(k2 (λ-1)²)): the secant
+# stiffness the explicit steps see exceeds that tangent. With θ = 1 rule (a) fired at
+# ω²Δt² ≈ 3.7-3.8 against the bound 3.64 in most levels, each firing a heavier mass
+# mid-transient or a new V-cycle started from rest. θ = 1.2 cut the healthy demo's ramp from
+# 1,111 to 789 iterations and the keratoconus demo's from 820 to 761; one level from 0 to
+# 15 mmHg took 127/229/220 iterations at 26x3/60x5/120x5 against 191/239/218
+# (docs/dynamic-relaxation.md; θ from 1.1 to 1.3 gave much the same)
+BOUND_THETA = 1.2
 
 
 class MultigridMass(ScaledMass):
@@ -145,7 +156,7 @@ class MultigridMass(ScaledMass):
             solve_region_in_finest_smoother(ksp, self.region)
         o = self.options
         theta = self._lanczos_lambda_max(r) if o.mass_scale == "lanczos" else None
-        theta = 1.0 if theta is None else theta
+        theta = BOUND_THETA if theta is None else theta
         self.scale = max(self.factor * o.time_step**2 / 4.0 * theta, self.scale_floor)
         self.ready = True
 
