@@ -33,6 +33,9 @@ LAWS = [
     pytest.param(Collagen(k2=0.0), np.linspace(0.7, 1.5, 161), id="collagen-linear"),
     pytest.param(Crosslink(), np.linspace(0.7, 1.5, 161), id="crosslink"),
     pytest.param(Crosslink(epsilon_MPa=0.03, a=3.0), np.linspace(0.7, 1.5, 161), id="crosslink-a3"),
+    # a whole exponent takes repeated squaring in the stress, any other pow
+    pytest.param(Crosslink(a=2.5), np.linspace(0.7, 1.5, 161), id="crosslink-a2.5"),
+    pytest.param(Crosslink(a=13.0), np.linspace(0.8, 1.3, 101), id="crosslink-a13"),
 ]
 
 

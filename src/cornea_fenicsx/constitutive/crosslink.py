@@ -35,9 +35,9 @@ class Crosslink:
 
     def stress(self, lam) -> np.ndarray:
         """P(λ) = 2aε λ^−(a+1) (1 − λ^−a) in MPa; zero at λ = 1."""
-        lam = np.asarray(lam, dtype=float)
-        r = lam**-self.a
-        return 2.0 * self.a * self.epsilon_MPa * r / lam * (1.0 - r)
+        inverse = 1.0 / np.asarray(lam, dtype=float)
+        r = _power(inverse, self.a)
+        return 2.0 * self.a * self.epsilon_MPa * r * inverse * (1.0 - r)
 
     def stiffness(self, lam) -> np.ndarray:
         """Exact 𝒜 = dP/dλ = 2aε λ^−(2a+2) [(2a+1) − (a+1) λ^a] in MPa.
@@ -58,6 +58,23 @@ class Crosslink:
     def scaled(self, factor: float) -> "Crosslink":
         """The law with ε multiplied by `factor` (damage 1−d)."""
         return dataclasses.replace(self, epsilon_MPa=self.epsilon_MPa * factor)
+
+
+def _power(x: np.ndarray, exponent: float) -> np.ndarray:
+    """x**exponent; by repeated squaring when the exponent is a small whole number (a = 6: three
+    multiplications instead of pow, which made the crosslinks 40 % of the truss residual that
+    dynamic relaxation evaluates every iteration)."""
+    n = int(exponent)
+    if n != exponent or not 1 <= n <= 64:
+        return x**exponent
+    result, square = None, x
+    while n:
+        if n & 1:
+            result = square.copy() if result is None else result * square
+        n >>= 1
+        if n:
+            square = square * square
+    return result
 
 
 def paper_printed_crosslink_stiffness(lam, epsilon: float, a: float) -> np.ndarray:
