@@ -25,7 +25,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from ..constitutive.materials import Materials
-from ..microstructure.truss import truss_energy, truss_forces_and_tangents
+from ..microstructure.truss import truss_energy, truss_forces_and_tangents, truss_response
 from ..microstructure.trusswork import COLLAGEN, Trusswork
 from .dofmap import GridDofMap, owned_grid_cells
 
@@ -100,8 +100,9 @@ class TrussAssembler:
     def add_residual(self, b_local: np.ndarray, u_local: np.ndarray) -> None:
         """b += internal truss forces (local ghosted array; the caller reverse-scatters).
 
-        The same forces as `truss_forces_and_tangents` (T_b = P A n on node b, −T_b on node a) by a leaner
-        path: gathers with np.take, law evaluation on contiguous slices, one bincount."""
+        The same forces as `truss_forces_and_tangents` (T_b = P A n on node b, −T_b on node a)
+        by a leaner path: gathers with np.take, law evaluation on contiguous slices, one
+        bincount."""
         d = np.take(u_local, self._flat_b) - np.take(u_local, self._flat_a)
         d = d.reshape(-1, 3)
         d += self._dX                                        # x_b − x_a
@@ -133,32 +134,35 @@ class TrussAssembler:
         bs = self.V.dofmap.index_map_bs
         is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
         is_bc[bc_dofs_local] = True
-        fb = is_bc[self._flat]                                            # (t, 6)
+        flat = self._flat[self._order]                # the tangent's order: the residual's
+        fb = is_bc[flat]                                                  # (t, 6)
         self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1, 36)
-        self._local_rows = self._flat.astype(PETSc.IntType)  # (t, 6): one 6x6 block a truss
+        self._local_rows = flat.astype(PETSc.IntType)  # (t, 6): one 6x6 block a truss
 
     def _tangent_chunks(self, u_local):
-        """Yield (trusses, their 6x6 blocks as rows of 36, zero in Dirichlet rows and columns)
-        for chunks of at most TANGENT_CHUNK trusses of one law (after `_set_keep`)."""
+        """Yield (first, end, the 6x6 blocks of trusses first..end−1 as rows of 36, zero in
+        Dirichlet rows and columns) for chunks of at most TANGENT_CHUNK trusses of one law, in
+        the residual's order (collagen first; after `_set_keep`)."""
         nc, n = self._n_collagen, len(self.L)
         for law, first, end in ((self.laws.collagen, 0, nc), (self.laws.crosslink, nc, n)):
             for start in range(first, end, TANGENT_CHUNK):
-                idx = self._order[start:min(start + TANGENT_CHUNK, end)]
-                xa = self.X[idx, 0] + u_local.reshape(-1, 3)[self.dofs[idx, 0]]
-                xb = self.X[idx, 1] + u_local.reshape(-1, 3)[self.dofs[idx, 1]]
+                stop = min(start + TANGENT_CHUNK, end)
+                d = (np.take(u_local, self._flat_b[3 * start:3 * stop])
+                     - np.take(u_local, self._flat_a[3 * start:3 * stop])).reshape(-1, 3)
+                d += self._dX[start:stop]                                 # x_b − x_a
                 # a trial state far off (collagen's exp(k2 (λ-1)²) overflows) gives inf/nan on
                 # purpose: the solvers see a non-finite residual and cut back, so numpy need not warn
                 with np.errstate(over="ignore", invalid="ignore"):
-                    r = truss_forces_and_tangents(xa, xb, self.L[idx], self.A[idx], law.stress,
-                                                  law.stiffness, want_tangent=True)
-                blocks = r.K.reshape(len(idx), 36)
-                blocks *= self._keep[idx]
-                yield idx, blocks
+                    r = truss_response(d, self._L_sorted[start:stop], self._A_sorted[start:stop],
+                                       law.stress, law.stiffness, want_tangent=True)
+                blocks = r.K.reshape(stop - start, 36)
+                blocks *= self._keep[start:stop]
+                yield start, stop, blocks
 
     def _setup_coo(self, J) -> None:
         imap = self.V.dofmap.index_map
         bs = self.V.dofmap.index_map_bs
-        glob_block = imap.local_to_global(self.dofs.ravel().astype(np.int32)).reshape(-1, 2)
+        glob_block = imap.local_to_global(self.dofs[self._order].ravel().astype(np.int32)).reshape(-1, 2)
         glob = (bs * glob_block[:, :, None] + np.arange(3)).reshape(-1, 6)
         rows = np.repeat(glob, 6, axis=1).ravel().astype(PETSc.IntType)
         cols = np.tile(glob, (1, 6)).ravel().astype(PETSc.IntType)
@@ -173,8 +177,8 @@ class TrussAssembler:
         if self._keep is None:
             self._set_keep(bc_dofs_local)
         if self.insert_directly:
-            for idx, blocks in self._tangent_chunks(u_local):
-                rows = self._local_rows[idx]
+            for start, stop, blocks in self._tangent_chunks(u_local):
+                rows = self._local_rows[start:stop]
                 J.setValuesLocalRCV(rows, rows, blocks, addv=PETSc.InsertMode.ADD_VALUES)
             J.assemble()
             return
@@ -190,11 +194,11 @@ class TrussAssembler:
         return self._coo
 
     def coo_values(self, u_local: np.ndarray) -> np.ndarray:
-        """The 6x6 tangents in COO order (truss by truss, row-major), zero in Dirichlet rows and
-        columns (after the first `add_tangent`, which sets the mask)."""
+        """The 6x6 tangents in COO order (truss by truss in the residual's order, row-major),
+        zero in Dirichlet rows and columns (after the first `add_tangent`, which sets the mask)."""
         values = np.empty((len(self.L), 36))
-        for idx, blocks in self._tangent_chunks(u_local):
-            values[idx] = blocks
+        for start, stop, blocks in self._tangent_chunks(u_local):
+            values[start:stop] = blocks
         return values.reshape(-1)
 
     def close(self) -> None:

@@ -46,9 +46,17 @@ def truss_forces_and_tangents(
     `Collagen().stiffness`. Per-truss damage 1 − d or symmetry-plane halving is passed by
     scaling A, since P and 𝒜 are linear in k1 / ε.
     """
+    d = np.asarray(xb, dtype=float) - np.asarray(xa, dtype=float)
+    return truss_response(d, L, A, P_of_lam, A_of_lam, want_tangent)
+
+
+def truss_response(d, L, A, P_of_lam: LawFn, A_of_lam: LawFn | None = None,
+                   want_tangent: bool = True) -> TrussResponse:
+    """`truss_forces_and_tangents` of the trusses' current edge vectors d = x_b − x_a (n, 3)."""
     A = np.asarray(A, dtype=float)
     L = np.asarray(L, dtype=float)
-    l, n, lam = truss_state(xa, xb, L)
+    l = np.sqrt(np.einsum("ij,ij->i", d, d))
+    n, lam = d / l[:, None], l / L
     force = P_of_lam(lam) * A
     T_b = force[:, None] * n
     K = None
