@@ -62,8 +62,8 @@ class Crosslink:
 
 def _power(x: np.ndarray, exponent: float) -> np.ndarray:
     """x**exponent; by repeated squaring when the exponent is a small whole number (a = 6: three
-    multiplications instead of pow, which made the crosslinks 40 % of the truss residual that
-    dynamic relaxation evaluates every iteration)."""
+    multiplications instead of pow, the largest cost of the truss residual that dynamic
+    relaxation evaluates every iteration)."""
     n = int(exponent)
     if n != exponent or not 1 <= n <= 64:
         return x**exponent

@@ -13,7 +13,7 @@ S the local symmetric SOR sweep and E the region's dofs: so the V-cycle stays sy
 PETSc's symmetric-multiplicative PCCOMPOSITE of [SOR, the region's LU], without the composite's
 two residuals of the whole level: the region's needs only its own rows (A_RN, N the columns
 they touch), and the last sweep starts from y₂ (MatSOR with a guess is y₂ + S (b − A y₂)).
-On the keratoconus demo that is the same iterates (to round-off) in 0.78x the V-cycles' time.
+The iterates are the composite's to round-off, for less work (docs/dynamic-relaxation.md).
 
 The region is one block, all of it on rank 0 (`MultigridMass` gathers it): an exact solve on
 the whole region is a projection in the energy norm, and the smoother a contraction; one block
