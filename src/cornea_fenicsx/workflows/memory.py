@@ -17,6 +17,10 @@ along a side of the part solved. 'q2' couples 125 instead of 27 nodes per vertex
 PER_DOF. 'coupled' adds its trusses, counted 16 per cell (each stored with its tangent
 blocks). The fit leaves the measurements 1.0-1.25x below the estimate (MARGIN 1.15, BASE
 over the measured 0.12 GiB); tests/workflows/test_memory_guard.py holds the figures.
+Since the fit the truss tangent is evaluated in chunks (fem/truss_assembly.py): the large
+coupled runs peak lower (255k dofs, GMRES + GAMG: 1.01 GiB against the fit's 1.86; 1M: 3.83
+against 7.00), so there the estimate is up to ~1.9x high. It errs on the safe side; a refit
+needs the table's runs measured again.
 
 The limit is MemAvailable of /proc/meminfo, or the cgroup's memory limit if smaller; the
 environment variable CORNEA_MEMORY_LIMIT_GIB replaces it ('inf' disables the guard)."""
