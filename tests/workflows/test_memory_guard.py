@@ -85,23 +85,25 @@ def test_solvers_and_elements_order_as_measured():
 # 1,011,042 dofs), and `/usr/bin/time -v cornea run ... --set loading.steps=1` (no outputs)
 # on this machine when memory.py was fitted; (N_M, N_L, symmetry, kind, element), solver, ranks
 MEASURED = [
-    ((236, 5, "quarter"), "lu", 1, 4.06),
-    ((236, 5, "quarter"), "lu", 2, 2 * 2.26),
-    ((236, 5, "quarter"), "gmres-gamg", 1, 1.86),
-    ((236, 5, "quarter"), "gmres-gamg", 2, 2 * 1.19),
-    ((472, 5, "quarter"), "gmres-gamg", 1, 7.00),
-    ((26, 3, "full"), "lu", 1, 0.209),
-    ((110, 3, "full"), "lu", 1, 1.94),
-    ((110, 3, "full"), "gmres-gamg", 1, 1.09),
-    ((80, 3, "full"), "dynamic-relaxation", 1, 0.558),
-    ((110, 3, "full"), "dynamic-relaxation", 1, 0.903),
+    # coupled rows measured again on 2026-12-20, after the chunked truss tangent
+    ((236, 5, "quarter"), "lu", 1, 3.518),
+    ((236, 5, "quarter"), "lu", 2, 2 * 2.026),
+    ((236, 5, "quarter"), "gmres-gamg", 1, 1.012),
+    ((236, 5, "quarter"), "gmres-gamg", 2, 2 * 0.848),
+    ((472, 5, "quarter"), "gmres-gamg", 1, 3.833),
+    ((26, 3, "full"), "lu", 1, 0.211),
+    ((110, 3, "full"), "lu", 1, 1.595),
+    ((110, 3, "full"), "gmres-gamg", 1, 0.583),
+    ((80, 3, "full"), "dynamic-relaxation", 1, 0.568),   # the default (Gershgorin) mass
+    ((110, 3, "full"), "dynamic-relaxation", 1, 0.693),
+    ((160, 3, "quarter"), "lu", 1, 1.007),       # the dofs of full N_M = 80: the same peak
+    ((120, 5, "quarter"), "lu", 1, 1.018),
+    ((80, 3, "full"), "lu", 2, 2 * 0.634),       # mpirun -n 2: the larger rank's peak, twice
+    # no trusses: untouched by that change, the figures of the first fit
     ((80, 3, "full", "ecm-only"), "lu", 1, 0.785),
     ((80, 3, "full", "ecm-only"), "gmres-gamg", 1, 0.350),
     ((80, 3, "full", "variance-based"), "lu", 1, 0.790),
     ((52, 3, "full", "ecm-only", "q2"), "lu", 1, 3.72),
-    ((160, 3, "quarter"), "lu", 1, 1.03),        # the dofs of full N_M = 80: the same peak
-    ((120, 5, "quarter"), "lu", 1, 1.04),
-    ((80, 3, "full"), "lu", 2, 2 * 0.641),       # mpirun -n 2: the larger rank's peak, twice
 ]
 
 

@@ -15,12 +15,13 @@ separators of the nearly two-dimensional plate: b = 3 (N_L + 1) dofs per through
 node column (triquadratic: 3 (2 N_L + 1)) times sqrt(m), m = sqrt(in-plane nodes) the nodes
 along a side of the part solved. 'q2' couples 125 instead of 27 nodes per vertex: a larger
 PER_DOF. 'coupled' adds its trusses, counted 16 per cell (each stored with its tangent
-blocks). The fit leaves the measurements 1.0-1.25x below the estimate (MARGIN 1.15, BASE
+blocks). The fit leaves the measurements 1.0-1.43x below the estimate (MARGIN 1.15, BASE
 over the measured 0.12 GiB); tests/workflows/test_memory_guard.py holds the figures.
-Since the fit the truss tangent is evaluated in chunks (fem/truss_assembly.py): the large
-coupled runs peak lower (255k dofs, GMRES + GAMG: 1.01 GiB against the fit's 1.86; 1M: 3.83
-against 7.00), so there the estimate is up to ~1.9x high. It errs on the safe side; a refit
-needs the table's runs measured again.
+Refitted on 2026-12-20, once the truss tangent was evaluated in chunks (fem/truss_assembly.py):
+the coupled runs peak lower (255k dofs, GMRES + GAMG: 1.01 GiB against 1.86 before; 1M: 3.83
+against 7.00), and a truss now costs ~200 B instead of ~1 kB. The truss-free rows (ecm-only,
+VB, q2) kept their figures: the change does not touch them. The 'dynamic-relaxation' rows are
+of its default Gershgorin mass; with the V-cycle mass DR peaks ~1.6x below the estimate.
 
 The limit is MemAvailable of /proc/meminfo, or the cgroup's memory limit if smaller; the
 environment variable CORNEA_MEMORY_LIMIT_GIB replaces it ('inf' disables the guard)."""
@@ -42,12 +43,12 @@ LIMIT_ENV = "CORNEA_MEMORY_LIMIT_GIB"
 BASE = 0.15 * GIB            # python + dolfinx + PETSc + MPI of one rank (measured 0.12 GiB)
 MARGIN = 1.15
 PER_DOF = {                  # bytes per dof (LU: without its fill)
-    ("q1", "lu"): 5.0e3, ("q1", "gmres-gamg"): 3.2e3, ("q1", "dynamic-relaxation"): 2.2e3,
+    ("q1", "lu"): 6.0e3, ("q1", "gmres-gamg"): 2.8e3, ("q1", "dynamic-relaxation"): 4.2e3,
     ("q2", "lu"): 9.0e3, ("q2", "gmres-gamg"): 4.5e3, ("q2", "dynamic-relaxation"): 4.5e3,
 }
 LU_FILL = 38.0               # bytes per dof per b sqrt(m), MUMPS
-PER_TRUSS = 1.0e3            # bytes per truss of 'coupled' (16 per cell counted)
-RANK_DUPLICATION = 0.10      # ghosts and halo copies under MPI (docs/performance.md: 1 vs 2 ranks)
+PER_TRUSS = 200.0            # bytes per truss of 'coupled' (16 per cell counted)
+RANK_DUPLICATION = 0.40      # under MPI: ghosts, halo copies, the larger rank counted twice (GAMG on 2 ranks: 1.68x the serial peak)
 # Beyond this many dofs (of the part solved) GMRES + GAMG solves faster than the direct solver.
 # benchmarks/scale.py (1 rank, one level to 15 mmHg, docs/performance.md): LU ~ N^1.13 and
 # GAMG ~ N^0.93 cross at 81k dofs; measured, LU is 1.13x faster at 67k and GAMG 1.12x at 133k
