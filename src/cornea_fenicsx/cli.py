@@ -230,6 +230,7 @@ def entry() -> None:
 
 
 def _observed() -> bool:
+    """Whether a profiler, a tracer or a sys.monitoring tool (ids 0-5) is attached."""
     monitoring = getattr(sys, "monitoring", None)
     return (sys.getprofile() is not None or sys.gettrace() is not None
             or (monitoring is not None and any(monitoring.get_tool(k) for k in range(6))))

@@ -97,15 +97,21 @@ class TrussAssembler:
         self.A = self._A_reference * np.asarray(area_scale, dtype=float)[self.index]
         self._A_sorted = self.A[self._order]
 
+    def _edges(self, u_local: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """Current edge vectors x_b − x_a (stop − start, 3) of trusses start..stop−1 in the
+        residual's order (collagen first)."""
+        d = (np.take(u_local, self._flat_b[3 * start:3 * stop])
+             - np.take(u_local, self._flat_a[3 * start:3 * stop])).reshape(-1, 3)
+        d += self._dX[start:stop]
+        return d
+
     def add_residual(self, b_local: np.ndarray, u_local: np.ndarray) -> None:
         """b += internal truss forces (local ghosted array; the caller reverse-scatters).
 
         The same forces as `truss_forces_and_tangents` (T_b = P A n on node b, −T_b on node a)
         by a leaner path: gathers with np.take, law evaluation on contiguous slices, one
         bincount."""
-        d = np.take(u_local, self._flat_b) - np.take(u_local, self._flat_a)
-        d = d.reshape(-1, 3)
-        d += self._dX                                        # x_b − x_a
+        d = self._edges(u_local, 0, len(self.L))
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         lam = length / self._L_sorted
         nc = self._n_collagen
@@ -147,9 +153,7 @@ class TrussAssembler:
         for law, first, end in ((self.laws.collagen, 0, nc), (self.laws.crosslink, nc, n)):
             for start in range(first, end, TANGENT_CHUNK):
                 stop = min(start + TANGENT_CHUNK, end)
-                d = (np.take(u_local, self._flat_b[3 * start:3 * stop])
-                     - np.take(u_local, self._flat_a[3 * start:3 * stop])).reshape(-1, 3)
-                d += self._dX[start:stop]                                 # x_b − x_a
+                d = self._edges(u_local, start, stop)
                 # a trial state far off (collagen's exp(k2 (λ-1)²) overflows) gives inf/nan on
                 # purpose: the solvers see a non-finite residual and cut back, so numpy need not warn
                 with np.errstate(over="ignore", invalid="ignore"):

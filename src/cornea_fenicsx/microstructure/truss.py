@@ -32,7 +32,11 @@ class TrussResponse(NamedTuple):
 
 def truss_state(xa, xb, L) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Current length l (n,), unit direction n (n, 3) from a to b, and stretch λ = l/L (n,)."""
-    d = np.asarray(xb, dtype=float) - np.asarray(xa, dtype=float)
+    return _edge_state(np.asarray(xb, dtype=float) - np.asarray(xa, dtype=float), L)
+
+
+def _edge_state(d, L) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`truss_state` of the edge vectors d = x_b − x_a (n, 3)."""
     l = np.sqrt(np.einsum("ij,ij->i", d, d))
     return l, d / l[:, None], l / np.asarray(L, dtype=float)
 
@@ -55,8 +59,7 @@ def truss_response(d, L, A, P_of_lam: LawFn, A_of_lam: LawFn | None = None,
     """`truss_forces_and_tangents` of the trusses' current edge vectors d = x_b − x_a (n, 3)."""
     A = np.asarray(A, dtype=float)
     L = np.asarray(L, dtype=float)
-    l = np.sqrt(np.einsum("ij,ij->i", d, d))
-    n, lam = d / l[:, None], l / L
+    l, n, lam = _edge_state(d, L)
     force = P_of_lam(lam) * A
     T_b = force[:, None] * n
     K = None
