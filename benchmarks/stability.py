@@ -6,6 +6,8 @@ For each severity d_max in {0, 0.5, 0.8, 0.9, 0.95, 0.99, 1} (demos/keratoconus.
 each solver:
 
   newton-lu         Newton + LU (MUMPS), backtracking line search (the default before "direct": LDLᵀ where the tangent is symmetric)
+  newton-lu-every   the same with a Jacobian every iteration (jacobian_reuse = 0: Newton's method
+                    proper; the default reuses it where an iteration contracted ||R|| tenfold)
   dr-rayleigh       dynamic relaxation, Gershgorin mass, Rayleigh damping (the DR default)
   dr-kinetic        dynamic relaxation, Gershgorin mass, kinetic damping
   dr-block-lanczos  dynamic relaxation, block mass scaled by Lanczos (not with --quick)
@@ -54,6 +56,7 @@ LEVELS = [5.0 * k for k in range(1, 9)]
 DR = "solver.method=dynamic-relaxation"
 SOLVERS = {
     "newton-lu": ["solver.method=newton", "solver.newton.linear_solver=lu"],
+    "newton-lu-every": ["solver.method=newton", "solver.newton.linear_solver=lu", "solver.newton.jacobian_reuse=0"],
     "dr-rayleigh": [DR, "solver.dynamic_relaxation.mass=gershgorin", "solver.dynamic_relaxation.damping=rayleigh"],
     "dr-kinetic": [DR, "solver.dynamic_relaxation.mass=gershgorin", "solver.dynamic_relaxation.damping=kinetic"],
     "dr-block-lanczos": [DR, "solver.dynamic_relaxation.mass=block", "solver.dynamic_relaxation.mass_scale=lanczos",
@@ -113,7 +116,7 @@ def plot(rows, path: Path) -> None:
 
     variants = [v for v in VARIANTS if any(r["variant"] == v for r in rows)]
     solvers = [s for s in SOLVERS if any(r["solver"] == s for r in rows)]
-    colours = dict(zip(SOLVERS, ["tab:blue", "tab:orange", "tab:green", "tab:purple"]))
+    colours = dict(zip(SOLVERS, ["tab:blue", "tab:cyan", "tab:orange", "tab:green", "tab:purple"]))
     d_values = sorted({r["d_max"] for r in rows})
     xpos = {d: i for i, d in enumerate(d_values)}
     width = 0.8 / max(1, len(solvers))

@@ -42,8 +42,10 @@ def test_follower_pressure_equals_p_times_deformed_area_vector(small_model):
 
 
 def test_newton_converges_quadratically(small_model):
+    from cornea_fenicsx.solvers.newton_options import NewtonOptions
+
     model = small_model(n_meridian=8)
-    with NewtonSolver(model) as solver:
+    with NewtonSolver(model, NewtonOptions(jacobian_reuse=0.0)) as solver:  # Newton's method proper
         model.set_iop_mmHg(15)
         res = solver.solve_step()
     assert res.converged
@@ -115,9 +117,38 @@ def test_lagged_jacobian_gives_the_newton_answer_with_fewer_factorisations(small
 
         model.jacobian = counting
         iterations = []
-        with NewtonSolver(model, NewtonOptions(jacobian_lag=lag)) as solver:
+        with NewtonSolver(model, NewtonOptions(jacobian_lag=lag, jacobian_reuse=0.0)) as solver:
             ramp([5.0, 10.0, 15.0], model.set_iop_mmHg, solver,
                  on_level=lambda rec: iterations.append(rec.iterations))
         counts[lag], apex[lag] = (calls[0], sum(iterations)), model.apex_displacement_mm()
     np.testing.assert_allclose(apex[2], apex[1], rtol=1e-9)
     assert counts[2][0] < counts[1][0] and counts[2][1] >= counts[1][1]
+
+
+def test_jacobian_is_reused_exactly_where_the_last_iteration_contracted_enough(small_model):
+    """jacobian_reuse = θ: a step evaluates J at its first iteration and wherever the last
+    iteration cut ||R|| by less than θ, else keeps the last one (a chord step); it reaches the
+    state Newton's method does, with fewer Jacobians."""
+    from cornea_fenicsx.solvers.newton_options import NewtonOptions
+
+    theta, levels = 0.1, [5.0, 10.0, 15.0]
+    apex, evaluated = {}, {}
+    for reuse in (0.0, theta):
+        model = small_model(n_meridian=8, symmetry="quarter")
+        solver = NewtonSolver(model, NewtonOptions(jacobian_reuse=reuse))
+        jacobian, at = model.jacobian, []  # the iteration of the step at each evaluation
+        model.jacobian = lambda x, J: (at.append(len(solver._history) - 1), jacobian(x, J))
+        steps = []
+        with solver:
+            for target in levels:
+                model.set_iop_mmHg(target)
+                start = len(at)
+                steps.append((solver.solve_step(), at[start:]))
+        assert all(res.converged and res.extra["jacobians"] == len(calls) for res, calls in steps)
+        for res, calls in steps:
+            r = res.residual_norms
+            expected = [k for k in range(len(r) - 1) if k == 0 or r[k] > reuse * r[k - 1]]
+            assert calls == expected, f"residuals {r}"
+        apex[reuse], evaluated[reuse] = model.apex_displacement_mm(), sum(len(c) for _, c in steps)
+    np.testing.assert_allclose(apex[theta], apex[0.0], rtol=1e-9)
+    assert evaluated[theta] < evaluated[0.0]

@@ -3,6 +3,7 @@
 The options are `newton_options.NewtonOptions`; each solver puts them under its own prefix, in
 the global database only while its SNES reads them (`petsc_options.py`). The direct solver's
 factorisation follows the model's `tangent_is_symmetric` (LDLᵀ or LU; `newton_options.py`).
+Near the solution a step reuses its last Jacobian (`NewtonOptions.jacobian_reuse`, `_jacobian`).
 `close()` destroys the SNES, the Jacobian and the vectors.
 """
 
@@ -45,7 +46,7 @@ class NewtonSolver:
         self.prefix = petsc_options.unique_prefix("newton")
         snes.setOptionsPrefix(self.prefix)
         snes.setFunction(lambda s, x, b: model.residual(x, b), self.b)
-        snes.setJacobian(lambda s, x, J, P: model.jacobian(x, J), self.J, self.J)
+        snes.setJacobian(self._jacobian, self.J, self.J)
         with petsc_options.scoped(self.prefix, self._petsc_options):
             snes.setFromOptions()
             snes.getKSP().setFromOptions()
@@ -56,6 +57,20 @@ class NewtonSolver:
             self.J.setNearNullSpace(self.nullspace)
         self.snes = snes
         self._history, self._why = [], ""
+        self._jacobians = 0  # Jacobians evaluated in the current step
+
+    def _jacobian(self, snes, x, J, P):
+        """J = dR/du at x, unless the last iteration cut ||R|| by the factor `jacobian_reuse` or
+        more: then J stays as it is, and PETSc keeps the factorisation (or GAMG hierarchy) of an
+        unchanged operator. That iteration is a chord step: near the solution it contracts ||R||
+        about as much as the last Newton step did, for a residual and a back-substitution instead
+        of an assembly and a factorisation. A weaker contraction brings a new J at the next
+        iteration; every step starts with one (its first iteration has no history)."""
+        h = self._history  # ||R|| of this step's iterates so far, the current one last
+        if len(h) >= 2 and h[-1] <= self.options.jacobian_reuse * h[-2]:
+            return
+        self.model.jacobian(x, J)
+        self._jacobians += 1
 
     def _converged(self, snes, it, norms):
         """PETSc's norm test plus a stagnation test, so a hopeless step fails fast (and the
@@ -83,7 +98,7 @@ class NewtonSolver:
 
     def solve_step(self) -> StepResult:
         """Newton from the model's current u. On failure u keeps its value at entry."""
-        self._why = ""
+        self._why, self._jacobians = "", 0
         u = self.model.state
         u.copy(self.x)
         u.copy(self.last_converged)
@@ -106,11 +121,13 @@ class NewtonSolver:
         return self._failed(why, history)
 
     def _linear_report(self) -> dict:
-        """An iterative linear solver's Krylov iterations in this step (summed over its Newton
-        iterations; summary.json steps[].solver); nothing for a direct solver (one each)."""
-        if self.options.linear_solver != "gmres-gamg":
-            return {}
-        return {"linear_iterations": int(self.snes.getLinearSolveIterations())}
+        """What this step's linear algebra cost (summary.json steps[].solver): the Jacobians
+        evaluated (each with its factorisation or preconditioner set-up), and an iterative
+        solver's Krylov iterations, summed over its Newton iterations."""
+        report = {"jacobians": self._jacobians}
+        if self.options.linear_solver == "gmres-gamg":
+            report["linear_iterations"] = int(self.snes.getLinearSolveIterations())
+        return report
 
     def _failed(self, reason, history=()):
         # the callbacks overwrote model.u with trial states: restore the last converged one

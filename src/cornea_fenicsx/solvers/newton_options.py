@@ -47,13 +47,19 @@ class NewtonOptions:
     jacobian_lag: rebuild the Jacobian (and its factorisation) every this many iterations of a step
     (PETSc -snes_lag_jacobian; every step starts with a fresh one). 1 is Newton's method;
     2 trades quadratic convergence for fewer factorisations: more iterations, less time
-    (measured in docs/performance.md)."""
+    (measured in docs/performance.md).
+    jacobian_reuse: keep the last Jacobian (and its factorisation or preconditioner) for the next
+    iteration when the last iteration cut ||R||_2 by this factor or more (`NewtonSolver._jacobian`):
+    chord steps where Newton is already converging fast. 0 evaluates one every iteration
+    (Newton's method, quadratic convergence). The default 0.1 reached the same states with
+    about half the factorisations on the demos (docs/performance.md)."""
 
     rtol: float = 1e-10
     atol: float = 1e-12                # N
     max_iterations: int = 25
     stagnation_window: int = 6         # diverged if ||R|| fell by < 10 % over this many iterations
     jacobian_lag: int = 1
+    jacobian_reuse: float = 0.1
     linear_solver: str = "direct"
     line_search: str = "bt"
     linear_tolerance: str = "fixed"
@@ -66,6 +72,8 @@ class NewtonOptions:
             require_number(v, name, f"must be a number in [0, 1) (got {v!r})", 0, 1, hi_open=True)
         require_number(self.linear_rtol, "linear_rtol", f"must be a number in (0, 1) (got {self.linear_rtol!r})",
                        0, 1, lo_open=True, hi_open=True)
+        require_number(self.jacobian_reuse, "jacobian_reuse",
+                       f"must be a number in [0, 1) (got {self.jacobian_reuse!r})", 0, 1, hi_open=True)
         for name in ("max_iterations", "stagnation_window", "jacobian_lag"):
             v = getattr(self, name)
             require_integer(v, name, f"must be an integer >= 1 (got {v!r})", 1)
