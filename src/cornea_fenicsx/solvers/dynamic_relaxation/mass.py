@@ -110,6 +110,11 @@ class ScaledMass:
         estimate from above); nan without one."""
         return math.sqrt(self._ritz_min / self.scale)
 
+    def slow_down(self, factor: float) -> bool:
+        """Make M heavier by `factor` until its next assembly, if this mass can be scaled in
+        place; whether it was (the diagonal and block masses: no, their bounds are rigorous)."""
+        return False
+
     def raise_scale_floor(self, omega_dt_sq: float) -> None:
         """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
         so keep the next Lanczos scale at or above the c that puts it at the bound."""

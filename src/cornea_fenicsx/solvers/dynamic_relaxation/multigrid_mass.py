@@ -135,6 +135,11 @@ class MultigridMass(ScaledMass):
         self.scale *= factor
         return factor
 
+    def slow_down(self, factor: float) -> bool:
+        """M ← factor·M until the next assembly (a step taken back, solver.py): True."""
+        self.scale *= factor
+        return True
+
     def make_heavier(self, factor: float) -> None:
         """M ← factor·M, now and for every later V-cycle (stiffness damping switched on)."""
         self.factor *= factor

@@ -70,6 +70,18 @@ Stiffness-proportional damping (``options.stiffness_damping`` β)
 The force of both recurrences is R^n − β(T^n − T^{n−1}) (a damping force βΔt K v, lagged and
 matrix-free); why, its stability limit and the automatic β: `stiffness_damping.py`.
 
+Steps taken back
+----------------
+An iteration that raises ‖R‖₂ more than ``JUMP_FACTOR``-fold, or makes it non-finite, is no
+transient of the stable scheme but a step too long for the stiffness it ran into: from a mass
+built where the collagen was slack, the first steps of a large load step stretch fibrils into
+their exponential stiffening (60 × 5 at 15 mmHg from rest: ‖R‖ 2.4e-3 → 2.05, then 1e54). The
+step is taken back: u and its residual return to the last iterate, the mass is made
+``SLOW_DOWN`` times heavier until its next assembly, and the integration goes on from rest.
+The residual evaluation counts as an iteration, and its norm stays in the history. At most
+``MAX_TAKE_BACKS`` per solve, and only for a mass that can be made heavier in place (the
+V-cycle mass; the others' rigorous bounds leave no such jump, and they keep their behaviour).
+
 Termination
 -----------
 Converged when ‖R‖₂ ≤ max(rtol · ‖F‖₂, atol), Euclidean norms over all dofs, with ‖F‖₂
@@ -93,8 +105,15 @@ from ...errors import InputError
 from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
 from .multigrid_mass import MultigridMass
 from .options import DynamicRelaxationOptions
+from .exits import exit_reason
 from .state import DRResult, SolveState
 from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
+
+# steps taken back (module docstring): a jump no stable transient makes (the first steps from
+# rest raise ||R|| ~5x), a heavier mass that halves the step's reach, and a limit per solve
+JUMP_FACTOR = 100.0
+SLOW_DOWN = 4.0
+MAX_TAKE_BACKS = 3
 
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
 MonitorFn = Callable[[int, float, float, float], None]
@@ -186,7 +205,7 @@ class DynamicRelaxation:
         """Iterate from u to an exit; its reason."""
         try:
             self._start(s, reuse)
-            while (reason := self._exit_reason(s)) is None:
+            while (reason := exit_reason(s, self.options)) is None:
                 self._step(s)
             return reason
         except NonFiniteTangent as err:  # collective: every rank got here
@@ -213,41 +232,8 @@ class DynamicRelaxation:
         return DRResult(converged=converged, reason=reason, iterations=s.it, residual_norm=s.rnorm,
                         residual_history=s.res_hist, kinetic_energy_history=s.ke_hist,
                         omega_history=s.om_hist, mass_assemblies=s.assemblies,
-                        kinetic_resets=s.resets, mass_scale=self._mass.scale,
+                        kinetic_resets=s.resets, take_backs=s.take_backs, mass_scale=self._mass.scale,
                         stiffness_damping=s.beta)
-
-    # -- the exits -------------------------------------------------------------------------
-    def _exit_reason(self, s: SolveState) -> Optional[str]:
-        """Why the loop stops at the current iterate, or None to go on."""
-        o = self.options
-        if not math.isfinite(s.rnorm):
-            return "diverged: residual norm is not finite"
-        if s.rnorm > o.divergence_factor * s.r0:
-            return f"diverged: residual norm grew by more than {o.divergence_factor:g}x"
-        if s.rnorm <= s.tol:
-            return "converged"
-        if s.it >= o.max_iterations:
-            return "max_iterations"
-        return self._give_up_reason(s)
-
-    def _give_up_reason(self, s: SolveState) -> Optional[str]:
-        """Fail early rather than at max_iterations: when the best ‖R‖₂ has not fallen by 10 %
-        for stagnation_iterations, or (every rate_window iterations) when its rate since the
-        last test predicts an overrun. Updates the references of both tests."""
-        o = self.options
-        if s.rnorm < 0.9 * s.best:
-            s.best, s.best_it = s.rnorm, s.it
-        elif s.it - s.best_it >= o.stagnation_iterations:
-            return (f"stagnated: ||R|| fell by less than 10 % in "
-                    f"{o.stagnation_iterations} iterations")
-        if s.it - s.rate_it < s.rate_window:
-            return None
-        needed = _iterations_needed(s.rate_best, min(s.best, s.rnorm), s.it - s.rate_it, s.tol)
-        if s.it + needed > o.max_iterations:
-            return (f"converging too slowly: ~{needed:.3g} more iterations needed "
-                    f"at the rate of the last {s.it - s.rate_it} (max_iterations {o.max_iterations})")
-        s.rate_it, s.rate_best = s.it, min(s.best, s.rnorm)
-        return None
 
     # -- one iteration ---------------------------------------------------------------------
     def _step(self, s: SolveState) -> None:
@@ -265,10 +251,27 @@ class DynamicRelaxation:
             self._damped_step(s)
         s.u.axpy(s.dt, s.v)
         self._evaluate(s, s.ke)
+        if self._jumped(s) and self._mass.slow_down(SLOW_DOWN):
+            self._take_back(s)
+            return
         if s.beta == 0.0 and self.options.stiffness_damping_auto and s.it % BETA_WINDOW == 0:
             self._switch_on_stiffness_damping(s)
         if self._refresh_due(s):
             self._reassemble_mass(s)
+
+    def _jumped(self, s: SolveState) -> bool:
+        """The last iteration raised ‖R‖₂ JUMP_FACTOR-fold or made it non-finite (and this solve
+        may still take a step back)."""
+        return s.take_backs < MAX_TAKE_BACKS and not s.rnorm <= JUMP_FACTOR * s.res_hist[-2]
+
+    def _take_back(self, s: SolveState) -> None:
+        """u^{n+1} → u^n with its residual; the next step starts from rest (in the heavier
+        mass the caller made)."""
+        s.take_backs += 1
+        s.u.axpy(-s.dt, s.v)
+        s.r, s.r_prev = s.r_prev, s.r
+        s.rnorm = s.res_hist[-2]
+        s.restart = True
 
     def _switch_on_stiffness_damping(self, s: SolveState) -> None:
         """The automatic β (`stiffness_damping.py`): on once the last window shows the slow
@@ -395,10 +398,3 @@ class DynamicRelaxation:
         else:
             s.set_kinetic_energy()  # of v^{n−½} in the new mass: the next Rayleigh denominator
 
-
-def _iterations_needed(before: float, now: float, window: int, tol: float) -> float:
-    """Iterations to bring ‖R‖ from `now` to `tol` at the geometric rate seen over the last
-    `window` iterations (from `before`); 0 when it did not fall (the stagnation test's case)."""
-    if not now < before:
-        return 0.0
-    return math.log(now / tol) / (math.log(before / now) / window) if now > tol else 0.0

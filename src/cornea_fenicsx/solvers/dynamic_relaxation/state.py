@@ -21,6 +21,7 @@ class DRResult:
         damping modes; for "kinetic" it is diagnostic only).
     mass_assemblies: mass computations in this solve (the initial one included).
     kinetic_resets: velocity resets at kinetic-energy peaks.
+    take_backs: iterations taken back after a jump of ‖R‖ (solver.py, "Steps taken back").
     mass_scale: the factor c ≤ 1 of mass_scale="lanczos" at the last assembly (1 otherwise).
     stiffness_damping: the β in force at the end (the automatic one may have switched it on).
     """
@@ -34,6 +35,7 @@ class DRResult:
     omega_history: list = field(default_factory=list)
     mass_assemblies: int = 0
     kinetic_resets: int = 0
+    take_backs: int = 0
     mass_scale: float = 1.0
     stiffness_damping: float = 0.0
 
@@ -88,6 +90,7 @@ class SolveState:
     # for the DRResult
     assemblies: int = 0
     resets: int = 0
+    take_backs: int = 0
     res_hist: list = field(default_factory=list)
     ke_hist: list = field(default_factory=list)
     om_hist: list = field(default_factory=list)

@@ -64,6 +64,7 @@ class RelaxationStepSolver:
         extra = {"residual_history": _thinned(result.residual_history),
                  "kinetic_energy_history": _thinned(result.kinetic_energy_history),
                  "mass_assemblies": result.mass_assemblies, "kinetic_resets": result.kinetic_resets,
+                 "take_backs": result.take_backs,
                  "omega": result.omega, "mass_scale": result.mass_scale,
                  "stiffness_damping": result.stiffness_damping, "predicted": predicted}
         return StepResult(result.converged, result.iterations, result.reason,

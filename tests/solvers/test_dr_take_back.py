@@ -1,0 +1,47 @@
+"""A dynamic-relaxation iteration that makes ||R|| jump is taken back (solver.py, "Steps taken
+back"). From rest at 30 mmHg on the healthy quarter model (26 x 3) the V-cycle mass, built where
+the collagen is slack, lets the first steps stretch fibrils into their exponential stiffening:
+||R|| jumps ~190x in one iteration, then to ~1e56. Taken back, the one load step converges to
+Newton's answer; without take-backs the same step diverges."""
+
+import numpy as np
+import pytest
+
+from cornea_fenicsx.solvers.dynamic_relaxation import solver as dr_solver
+from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
+from cornea_fenicsx.solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
+from cornea_fenicsx.solvers.newton import NewtonSolver
+from cornea_fenicsx.solvers.stepping import ramp
+
+IOP = 30.0
+OPTIONS = DynamicRelaxationOptions(mass="multigrid", rtol=1e-8)
+
+
+def _relax_from_rest(model):
+    model.set_iop_mmHg(IOP)
+    with RelaxationStepSolver(model, OPTIONS, predictor=False) as solver:
+        return solver.solve_step()
+
+
+# serial: the jump happens on the serial iterates; under MPI GAMG aggregates per partition and
+# the iterates differ (the suite's DR = Newton tests cover 2 ranks)
+@pytest.mark.serial
+def test_a_jump_is_taken_back_and_the_load_step_converges_to_newtons_answer(small_model):
+    reference = small_model(n_meridian=26, symmetry="quarter")
+    with NewtonSolver(reference) as newton:
+        ramp([IOP], reference.set_iop_mmHg, newton)
+    model = small_model(n_meridian=26, symmetry="quarter")
+    result = _relax_from_rest(model)
+    assert result.converged and result.extra["take_backs"] >= 1, result.reason
+    history = result.extra["residual_history"]
+    assert max(b / a for a, b in zip(history, history[1:])) > dr_solver.JUMP_FACTOR  # it did jump
+    np.testing.assert_allclose(model.apex_displacement_mm(), reference.apex_displacement_mm(), rtol=1e-6)
+
+
+@pytest.mark.serial
+def test_without_take_backs_the_same_step_diverges_and_keeps_its_state(small_model, monkeypatch):
+    monkeypatch.setattr(dr_solver, "MAX_TAKE_BACKS", 0)
+    model = small_model(n_meridian=26, symmetry="quarter")
+    result = _relax_from_rest(model)
+    assert not result.converged and result.reason.startswith("diverged") and result.extra["take_backs"] == 0
+    assert model.u.x.petsc_vec.norm() == 0.0  # the entry state (rest) is restored
