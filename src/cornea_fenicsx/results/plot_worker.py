@@ -240,7 +240,11 @@ def _pending(fd: int) -> bool:
 def _serve(fd: int) -> None:
     """The worker's loop: draw each (parallel, jobs) batch from the pipe `fd` until it ends. A
     warm-up is skipped when a batch already waits: drawing it warms its layouts anyway."""
-    from . import plots  # matplotlib imported while the parent builds the model
+    from . import plots
+    # matplotlib itself (plots imports it at its first figure): ~0.5 s, done while the parent
+    # builds the model instead of when the first map arrives
+    from matplotlib.backends import backend_agg  # noqa: F401
+    from matplotlib import figure  # noqa: F401
 
     while (batch := _receive(fd)) is not None:
         parallel, jobs = batch
