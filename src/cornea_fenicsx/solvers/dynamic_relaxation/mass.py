@@ -101,6 +101,7 @@ class ScaledMass:
         self.factor = options.stability_factor  # safety (1 + 2β) of the current β
         self.scale = 1.0
         self.scale_floor = 0.0  # a lower bound of the Lanczos scale learnt from instabilities
+        self.slowdown = 1.0  # the factor of a step taken back in the current scale (`slow_down`)
         self.ready = False
         self._ritz_min = math.nan  # the lowest Ritz value of M₀⁻¹K at the last Lanczos estimate
 
@@ -111,14 +112,15 @@ class ScaledMass:
         return math.sqrt(self._ritz_min / self.scale)
 
     def slow_down(self, factor: float) -> bool:
-        """Make M heavier by `factor` until its next assembly, if this mass can be scaled in
-        place; whether it was (the diagonal and block masses: no, their bounds are rigorous)."""
+        """Make M heavier by `factor` until its next assembly (`slowdown` records it), if this
+        mass can be scaled in place; whether it was (the diagonal and block masses: no, their
+        bounds are rigorous)."""
         return False
 
     def raise_scale_floor(self, omega_dt_sq: float) -> None:
         """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
         so keep the next Lanczos scale at or above the c that puts it at the bound."""
-        floor = self.scale * omega_dt_sq * self.factor / 4.0
+        floor = self.scale / self.slowdown * omega_dt_sq * self.factor / 4.0  # of the mass's own scale
         self.scale_floor = max(self.scale_floor, floor)
 
 

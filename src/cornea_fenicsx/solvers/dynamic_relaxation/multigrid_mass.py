@@ -138,6 +138,7 @@ class MultigridMass(ScaledMass):
     def slow_down(self, factor: float) -> bool:
         """M ← factor·M until the next assembly (a step taken back, solver.py): True."""
         self.scale *= factor
+        self.slowdown *= factor
         return True
 
     def make_heavier(self, factor: float) -> None:
@@ -152,6 +153,7 @@ class MultigridMass(ScaledMass):
         self.ready = False
         self._ritz_min = math.nan
         self._stiffenings = 0
+        self.slowdown = 1.0
         self._assemble_tangent(u)
         ksp = self._ksp if self._ksp is not None else self._create_ksp()
         ksp.setOperators(self.K)

@@ -77,8 +77,11 @@ transient of the stable scheme but a step too long for the stiffness it ran into
 built where the collagen was slack, the first steps of a large load step stretch fibrils into
 their exponential stiffening (60 × 5 at 15 mmHg from rest: ‖R‖ 2.4e-3 → 2.05, then 1e54). The
 step is taken back: u and its residual return to the last iterate, the mass is made
-``SLOW_DOWN`` times heavier until its next assembly, and the integration goes on from rest.
-The residual evaluation counts as an iteration, and its norm stays in the history. At most
+``SLOW_DOWN`` times heavier, and the integration goes on from rest. Once ‖R‖₂ is below
+``RECOVERED`` times its value before the jump, the mass is rebuilt at the state reached, whose
+tangent sees the collagen the jump ran into (an assembly by the refresh rules in between ends
+the slow-down as well). The residual evaluation counts as an iteration, and its norm stays in
+the history. At most
 ``MAX_TAKE_BACKS`` per solve, and only for a mass that can be made heavier in place (the
 V-cycle mass; the others' rigorous bounds leave no such jump, and they keep their behaviour).
 
@@ -110,9 +113,11 @@ from .state import DRResult, SolveState
 from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
 
 # steps taken back (module docstring): a jump no stable transient makes (the first steps from
-# rest raise ||R|| ~5x), a heavier mass that halves the step's reach, and a limit per solve
+# rest raise ||R|| ~5x), a heavier mass that halves the step's reach until ||R|| has fallen
+# below half its value before the jump, and a limit per solve
 JUMP_FACTOR = 100.0
 SLOW_DOWN = 4.0
+RECOVERED = 0.5
 MAX_TAKE_BACKS = 3
 
 ResidualFn = Callable[[PETSc.Vec, PETSc.Vec], None]
@@ -256,7 +261,7 @@ class DynamicRelaxation:
             return
         if s.beta == 0.0 and self.options.stiffness_damping_auto and s.it % BETA_WINDOW == 0:
             self._switch_on_stiffness_damping(s)
-        if self._refresh_due(s):
+        if self._recovered(s) or self._refresh_due(s):
             self._reassemble_mass(s)
 
     def _jumped(self, s: SolveState) -> bool:
@@ -272,6 +277,15 @@ class DynamicRelaxation:
         s.r, s.r_prev = s.r_prev, s.r
         s.rnorm = s.res_hist[-2]
         s.restart = True
+        s.slowed = (RECOVERED * s.rnorm, s.assemblies)
+
+    def _recovered(self, s: SolveState) -> bool:
+        """A slowed-down mass (a step taken back) has seen ‖R‖₂ fall below RECOVERED times its
+        value before the jump, and no assembly since: time for a mass of the state reached."""
+        if s.slowed is None or s.slowed[1] != s.assemblies or not s.rnorm <= s.slowed[0]:
+            return False
+        s.slowed = None
+        return True
 
     def _switch_on_stiffness_damping(self, s: SolveState) -> None:
         """The automatic β (`stiffness_damping.py`): on once the last window shows the slow
