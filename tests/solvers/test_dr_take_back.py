@@ -45,3 +45,17 @@ def test_without_take_backs_the_same_step_diverges_and_keeps_its_state(small_mod
     result = _relax_from_rest(model)
     assert not result.converged and result.reason.startswith("diverged") and result.extra["take_backs"] == 0
     assert model.u.x.petsc_vec.norm() == 0.0  # the entry state (rest) is restored
+
+
+@pytest.mark.serial
+def test_the_slow_down_ends_with_a_mass_of_the_state_reached(small_model, monkeypatch):
+    """Once ||R|| has halved after the take-back, the V-cycle is rebuilt where the collagen is
+    engaged: the step converges in far fewer iterations than with the heavier mass kept (here
+    107 against 293)."""
+    rebuilt = _relax_from_rest(small_model(n_meridian=26, symmetry="quarter"))
+    monkeypatch.setattr(dr_solver, "RECOVERED", 0.0)  # ||R|| never falls below 0: no rebuild
+    kept = _relax_from_rest(small_model(n_meridian=26, symmetry="quarter"))
+    assert rebuilt.converged and kept.converged
+    assert rebuilt.extra["take_backs"] >= 1 and kept.extra["take_backs"] >= 1
+    assert rebuilt.extra["mass_assemblies"] >= 2  # the first, and the one of the state reached
+    assert rebuilt.iterations < 0.7 * kept.iterations
