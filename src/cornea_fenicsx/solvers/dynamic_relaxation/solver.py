@@ -255,27 +255,28 @@ class DynamicRelaxation:
         else:
             self._damped_step(s)
         s.u.axpy(s.dt, s.v)
+        before = s.rnorm  # ‖R‖₂ where the step started (after a take-back: not res_hist[-1])
         self._evaluate(s, s.ke)
-        if self._jumped(s) and self._mass.slow_down(SLOW_DOWN):
-            self._take_back(s)
+        if self._jumped(s, before) and self._mass.slow_down(SLOW_DOWN):
+            self._take_back(s, before)
             return
         if s.beta == 0.0 and self.options.stiffness_damping_auto and s.it % BETA_WINDOW == 0:
             self._switch_on_stiffness_damping(s)
         if self._recovered(s) or self._refresh_due(s):
             self._reassemble_mass(s)
 
-    def _jumped(self, s: SolveState) -> bool:
-        """The last iteration raised ‖R‖₂ JUMP_FACTOR-fold or made it non-finite (and this solve
-        may still take a step back)."""
-        return s.take_backs < MAX_TAKE_BACKS and not s.rnorm <= JUMP_FACTOR * s.res_hist[-2]
+    def _jumped(self, s: SolveState, before: float) -> bool:
+        """The last iteration raised ‖R‖₂ from `before` JUMP_FACTOR-fold or made it non-finite
+        (and this solve may still take a step back)."""
+        return s.take_backs < MAX_TAKE_BACKS and not s.rnorm <= JUMP_FACTOR * before
 
-    def _take_back(self, s: SolveState) -> None:
-        """u^{n+1} → u^n with its residual; the next step starts from rest (in the heavier
-        mass the caller made)."""
+    def _take_back(self, s: SolveState, before: float) -> None:
+        """u^{n+1} → u^n with its residual (norm `before`); the next step starts from rest (in
+        the heavier mass the caller made)."""
         s.take_backs += 1
         s.u.axpy(-s.dt, s.v)
         s.r, s.r_prev = s.r_prev, s.r
-        s.rnorm = s.res_hist[-2]
+        s.rnorm = before
         s.restart = True
         s.slowed = (RECOVERED * s.rnorm, s.assemblies)
 
