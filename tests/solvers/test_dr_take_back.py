@@ -59,3 +59,33 @@ def test_the_slow_down_ends_with_a_mass_of_the_state_reached(small_model, monkey
     assert rebuilt.extra["take_backs"] >= 1 and kept.extra["take_backs"] >= 1
     assert rebuilt.extra["mass_assemblies"] >= 2  # the first, and the one of the state reached
     assert rebuilt.iterations < 0.7 * kept.iterations
+
+
+def test_jumps_in_a_row_are_each_taken_back_from_the_last_good_iterate():
+    """A chain of linear springs whose residual is corrupted at two evaluations: NaN at the
+    12th, 1e4 times its value at the 14th. Each is taken back from the iterate the step
+    started from (the second jump is measured against the restored norm, not the NaN before
+    it), and the solve still ends at K⁻¹F."""
+    from petsc4py import PETSc
+
+    from test_dynamic_relaxation import fixed_fixed_chain, gather
+
+    chain = fixed_fixed_chain(PETSc.COMM_WORLD, n=30)
+    calls, corrupt = [0], {12: np.nan, 14: 1e4}
+
+    def residual(u, r):
+        chain.residual(u, r)
+        calls[0] += 1
+        if calls[0] in corrupt:
+            r.scale(corrupt[calls[0]])
+
+    dr = dr_solver.DynamicRelaxation(residual, chain.tangent, DynamicRelaxationOptions(
+        mass="multigrid", rtol=1e-10), PETSc.COMM_WORLD, tangent_matrix=chain.K)
+    u = chain.vec()
+    result = dr.solve(u, chain.F.norm())
+    dr.close()
+    assert result.converged and result.take_backs == 2, (result.reason, result.take_backs)
+    history = result.residual_history
+    assert np.isnan(history[11]) and history[13] > 100 * history[12]  # the two jumps, as evaluated
+    u_ref = np.linalg.solve(chain.dense_tangent(np.zeros(30)), chain.load)
+    assert np.linalg.norm(gather(u) - u_ref) < 1e-8 * np.linalg.norm(u_ref)
