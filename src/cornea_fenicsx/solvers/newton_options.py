@@ -67,13 +67,11 @@ class NewtonOptions:
     petsc_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        for name in ("rtol", "atol"):
+        for name in ("rtol", "atol", "jacobian_reuse"):
             v = getattr(self, name)
             require_number(v, name, f"must be a number in [0, 1) (got {v!r})", 0, 1, hi_open=True)
         require_number(self.linear_rtol, "linear_rtol", f"must be a number in (0, 1) (got {self.linear_rtol!r})",
                        0, 1, lo_open=True, hi_open=True)
-        require_number(self.jacobian_reuse, "jacobian_reuse",
-                       f"must be a number in [0, 1) (got {self.jacobian_reuse!r})", 0, 1, hi_open=True)
         for name in ("max_iterations", "stagnation_window", "jacobian_lag"):
             v = getattr(self, name)
             require_integer(v, name, f"must be an integer >= 1 (got {v!r})", 1)

@@ -120,7 +120,8 @@ class ScaledMass:
     def raise_scale_floor(self, omega_dt_sq: float) -> None:
         """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
         so keep the next Lanczos scale at or above the c that puts it at the bound."""
-        floor = self.scale / self.slowdown * omega_dt_sq * self.factor / 4.0  # of the mass's own scale
+        own_scale = self.scale / self.slowdown  # not that of a step taken back
+        floor = own_scale * omega_dt_sq * self.factor / 4.0
         self.scale_floor = max(self.scale_floor, floor)
 
 

@@ -61,10 +61,8 @@ MAX_STIFFENINGS = 3  # heavier masses (rule (a)) before a new V-cycle
 # on, plus 20 % for the collagen stiffening along the solve (exp(k2 (λ-1)²)): the secant
 # stiffness the explicit steps see exceeds that tangent. With θ = 1 rule (a) fired at
 # ω²Δt² ≈ 3.7-3.8 against the bound 3.64 in most levels, each firing a heavier mass
-# mid-transient or a new V-cycle started from rest. θ = 1.2 cut the healthy demo's ramp from
-# 1,111 to 789 iterations and the keratoconus demo's from 820 to 761; one level from 0 to
-# 15 mmHg took 127/229/220 iterations at 26x3/60x5/120x5 against 191/239/218
-# (docs/dynamic-relaxation.md; θ from 1.1 to 1.3 gave much the same)
+# mid-transient or a new V-cycle started from rest (measured: docs/dynamic-relaxation.md,
+# "The margin θ = 1.2"; θ from 1.1 to 1.3 gave much the same)
 BOUND_THETA = 1.2
 
 

@@ -81,9 +81,9 @@ step is taken back: u and its residual return to the last iterate, the mass is m
 ``RECOVERED`` times its value before the jump, the mass is rebuilt at the state reached, whose
 tangent sees the collagen the jump ran into (an assembly by the refresh rules in between ends
 the slow-down as well). The residual evaluation counts as an iteration, and its norm stays in
-the history. At most
-``MAX_TAKE_BACKS`` per solve, and only for a mass that can be made heavier in place (the
-V-cycle mass; the others' rigorous bounds leave no such jump, and they keep their behaviour).
+the history. At most ``MAX_TAKE_BACKS`` per solve, and only for a mass that can be made
+heavier in place (the V-cycle mass; the others' rigorous bounds leave no such jump, and they
+keep their behaviour).
 
 Termination
 -----------
@@ -105,10 +105,10 @@ import numpy as np
 from petsc4py import PETSc
 
 from ...errors import InputError
+from .exits import exit_reason
 from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
 from .multigrid_mass import MultigridMass
 from .options import DynamicRelaxationOptions
-from .exits import exit_reason
 from .state import DRResult, SolveState
 from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
 
@@ -278,15 +278,13 @@ class DynamicRelaxation:
         s.r, s.r_prev = s.r_prev, s.r
         s.rnorm = before
         s.restart = True
-        s.slowed = (RECOVERED * s.rnorm, s.assemblies)
+        s.recover_below = RECOVERED * before
 
     def _recovered(self, s: SolveState) -> bool:
-        """A slowed-down mass (a step taken back) has seen ‖R‖₂ fall below RECOVERED times its
-        value before the jump, and no assembly since: time for a mass of the state reached."""
-        if s.slowed is None or s.slowed[1] != s.assemblies or not s.rnorm <= s.slowed[0]:
-            return False
-        s.slowed = None
-        return True
+        """The mass is still slowed down (a step taken back, no assembly since) and ‖R‖₂ has
+        fallen below RECOVERED times its value before the jump: time for a mass of the state
+        reached."""
+        return self._mass.slowdown > 1.0 and s.rnorm <= s.recover_below
 
     def _switch_on_stiffness_damping(self, s: SolveState) -> None:
         """The automatic β (`stiffness_damping.py`): on once the last window shows the slow

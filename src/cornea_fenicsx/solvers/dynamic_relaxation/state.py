@@ -91,7 +91,7 @@ class SolveState:
     assemblies: int = 0
     resets: int = 0
     take_backs: int = 0
-    slowed: Optional[tuple] = None   # after a take-back: (‖R‖₂ to fall below, assemblies then)
+    recover_below: float = 0.0       # after a take-back: the ‖R‖₂ that ends its slow-down
     res_hist: list = field(default_factory=list)
     ke_hist: list = field(default_factory=list)
     om_hist: list = field(default_factory=list)
