@@ -5,6 +5,7 @@ aborted run leaving no worker behind."""
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -34,6 +35,36 @@ def test_the_worker_writes_the_figures_drawn_in_line_byte_for_byte(tmp_path):
             assert (tmp_path / f"p{parallel}" / name).read_bytes() == inline, (name, parallel)
 
 
+def _draw_beside(plotter, outdir):
+    """A run's end: the line plots beside the worker, then the batch it draws itself."""
+    jobs = [("plot_iop_apex", (outdir / name, STEPS[:k + 1], name), 1.0) for k, name in enumerate(NAMES)]
+    plotter.submit_beside(jobs[:2])
+    plotter.submit_batch(jobs[2:], parallel=1)
+    plotter.close()
+
+
+@pytest.mark.serial
+@pytest.mark.parametrize("partner", [False, True])  # beside: in the partner, or a child forked for it
+def test_figures_drawn_beside_the_worker_are_written_by_close_and_match_in_line(tmp_path, partner):
+    _draw_beside(Plotter(worker=False), tmp_path / "inline")
+    plotter = Plotter(partner=partner)
+    plotter.warm_up()  # (the partner's warm-up, as in a run)
+    _draw_beside(plotter, tmp_path / "beside")
+    for name in NAMES:
+        assert (tmp_path / "beside" / name).read_bytes() == (tmp_path / "inline" / name).read_bytes(), name
+
+
+@pytest.mark.serial
+@pytest.mark.parametrize("partner", [False, True])
+def test_a_figure_that_fails_beside_the_worker_is_reported(tmp_path, partner):
+    plotter = Plotter(partner=partner)
+    plotter.submit_beside([("plot_iop_apex", (tmp_path / "bad.png", [{"iop_mmHg": 1.0}], "t"), 1.0)])
+    plotter.submit_batch([("plot_iop_apex", (tmp_path / "good.png", STEPS, "t"), 1.0)])
+    with pytest.raises(PlotFailure, match="KeyError: 'apex_displacement_mm'"):
+        plotter.close()
+    assert (tmp_path / "good.png").exists() and not (tmp_path / "bad.png").exists()
+
+
 @pytest.mark.serial
 @pytest.mark.parametrize("parallel", [1, 2])
 def test_a_figure_that_fails_is_reported_with_its_error(tmp_path, parallel):
@@ -47,12 +78,19 @@ def test_a_figure_that_fails_is_reported_with_its_error(tmp_path, parallel):
 
 
 @pytest.mark.serial
-def test_abort_stops_the_worker(tmp_path):
-    plotter = Plotter()
+def test_abort_stops_the_worker_and_its_partner(tmp_path):
+    plotter = Plotter(partner=True)
     process = plotter._worker.process
     plotter.submit("plot_iop_apex", tmp_path / "x.png", STEPS, "t")
+    plotter.submit_beside([("plot_iop_apex", (tmp_path / "y.png", STEPS, "t"), 1.0)])
+    time.sleep(1.0)  # the partner is forked once the worker has imported matplotlib
+    group = os.getpgid(process.pid)
     plotter.abort()
     assert process.poll() is not None
+    with pytest.raises(ProcessLookupError):  # nothing of the worker's process group is left
+        for _ in range(50):
+            os.killpg(group, 0)
+            time.sleep(0.1)
 
 
 @pytest.mark.serial  # its interpreter initialises MPI: not from under mpirun's ranks

@@ -97,3 +97,18 @@ def test_png_bytes_decode_to_the_image(tmp_path):
     with Image.open(path) as image:
         assert image.mode == "RGB" and image.info["Software"] == "test"
         assert np.array_equal(np.asarray(image), rgb)
+
+
+def test_warm_up_stops_when_asked_before_each_layout(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    plots._KEPT.clear()
+    asked = []
+
+    def stop():
+        asked.append(len(plots._KEPT))
+        return len(plots._KEPT) == 1  # figures wait once one layout is warm
+
+    plots.warm_up(stop)
+    assert asked == [0, 1] and len(plots._KEPT) == 1
+    plots.warm_up()  # later, the rest
+    assert set(plots._KEPT) == set(FIGURES)

@@ -5,7 +5,9 @@ about half as long as the demo's ten Newton levels (docs/performance.md). The so
 core per MPI rank, so on rank 0 a `Plotter` starts a worker interpreter as soon as the scene is
 valid (`start_plotter`, before this process imports dolfinx); it imports matplotlib while the
 model is built, draws the reference maps during the solve, then warms the layouts they did not
-(`warm_up`), and draws the figures of the last level while the run writes its tables.
+(`warm_up`), and draws the figures of the last level while the run writes its tables: the
+line plots in a child forked at once (`submit_beside`), the maps once their clinical state is
+computed.
 `close()` waits for them, so every figure exists when the run returns.
 
 A worker is `python -m cornea_fenicsx.results.plot_worker` with CORNEA_PLOT_WORKER=1 in its
@@ -48,13 +50,14 @@ def drawing_processes(mpi_ranks: int) -> int:
 def start_plotter(enabled: bool, mpi_ranks: int) -> "Plotter | None":
     """A run's Plotter, its worker started now (None where `enabled` is False: no figures, or
     not rank 0)."""
-    return Plotter(drawing_processes(mpi_ranks) > 0) if enabled else None
+    drawers = drawing_processes(mpi_ranks)
+    return Plotter(drawers > 0, partner=drawers >= 2) if enabled else None
 
 
 class _Worker:
     """One worker interpreter and the thread that feeds its stdin."""
 
-    def __init__(self):
+    def __init__(self, partner: bool = False):
         # PETSc's initialisation (the first dolfinx import) sets SIGPIPE back to its default, so a
         # write to a worker that has died would kill this process; Python's own default ignores
         # it, and the writer thread then sees the BrokenPipeError it handles
@@ -66,8 +69,9 @@ class _Worker:
         # its own session: a terminal's Ctrl-C (SIGINT to the whole foreground group) reaches the
         # run, which stops after its last converged level and still waits for the figures of it;
         # it must not kill the worker drawing them
-        self.process = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                        stderr=subprocess.PIPE, env=env, start_new_session=True)
+        argv = [sys.executable, "-m", __name__] + (["--partner"] if partner else [])
+        self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                                        start_new_session=True)
         self.jobs: queue.Queue = queue.Queue()
         self.thread = threading.Thread(target=self._feed, daemon=True)
         self.thread.start()
@@ -114,13 +118,14 @@ class _Worker:
 
 class Plotter:
     """Draw figures (functions of `plots.py`, by name) in a worker process, or in line when
-    `worker` is False."""
+    `worker` is False. partner: the worker forks a second drawing process at its start, for
+    the figures drawn beside it (`submit_beside`)."""
 
-    def __init__(self, worker: bool = True):
+    def __init__(self, worker: bool = True, partner: bool = False):
         self._worker = None
         if worker:
             try:
-                self._worker = _Worker()
+                self._worker = _Worker(partner)
             except OSError:  # no process to be had (limits, a sandbox): the same figures, in line
                 self._worker = None
 
@@ -138,11 +143,22 @@ class Plotter:
         """Draw the (function, args, cost) jobs in `parallel` processes, forked by the worker
         (which has matplotlib loaded: a fork starts drawing at once; it is no MPI process, so
         forking is safe). The jobs are shared out by their costs, longest first."""
+        self._put(jobs, parallel, beside=False)
+
+    def submit_beside(self, jobs: list) -> None:
+        """Draw the (function, args, cost) jobs in one process forked for them, beside the
+        worker, which goes on with the next batch at once: for figures whose data is known
+        before the next batch's is computed."""
+        self._put(jobs, 1, beside=True)
+
+    def _put(self, jobs: list, parallel: int, beside: bool) -> None:
+        if not jobs:  # (an empty batch would ask the worker to warm up)
+            return
         if self._worker is None:
             for function, args, _ in jobs:
                 _draw(function, args)
             return
-        self._worker.jobs.put((max(1, parallel), list(jobs)))
+        self._worker.jobs.put((max(1, parallel), list(jobs), beside))
 
     def close(self) -> None:
         """Wait until every figure is written; PlotFailure if one could not be."""
@@ -184,36 +200,48 @@ def share_out(jobs: list, parallel: int) -> list[list]:
     return [part for part in lists if part]
 
 
-def _draw_batch(parallel: int, jobs: list) -> None:
-    """Draw the jobs, the first share here and the others in forked children; raise if a child
-    failed (it has printed its error)."""
-    parts = share_out(jobs, parallel)
-    children = []
-    for part in parts[1:]:
-        pid = os.fork()
-        if pid == 0:  # the child draws its share and leaves without the parent's clean-up
-            status = 0
-            try:
-                for function, args, _ in part:
-                    _draw(function, args)
-            except BaseException:
-                import traceback
-                traceback.print_exc()
-                status = 1
-            finally:
-                sys.stderr.flush()
-                os._exit(status)
-        children.append(pid)
-    try:
-        for function, args, _ in parts[0]:
-            _draw(function, args)
-    finally:
-        failed = [pid for pid in children if os.waitpid(pid, 0)[1] != 0]
+def _fork_drawer(jobs: list) -> int:
+    """A forked child that draws `jobs` and ends: its pid."""
+    return _fork(lambda: [_draw(function, args) for function, args, _ in jobs])
+
+
+def _fork(target) -> int:
+    """A forked child that runs target() and ends without the parent's clean-up (status 1 if
+    it raised, its traceback printed): its pid."""
+    pid = os.fork()
+    if pid == 0:
+        status = 0
+        try:
+            target()
+        except BaseException:
+            import traceback
+            traceback.print_exc()
+            status = 1
+        finally:
+            sys.stderr.flush()
+            os._exit(status)
+    return pid
+
+
+def _wait_for(children: list[int]) -> None:
+    """Wait for the forked drawers; raise if one failed (it has printed its error)."""
+    failed = [pid for pid in children if os.waitpid(pid, 0)[1] != 0]
     if failed:
         raise PlotFailure(f"{len(failed)} forked drawing process(es) failed")
 
 
-_WARM_UP = (0, [])  # the batch that asks the worker to warm its layouts (Plotter.warm_up)
+def _draw_batch(parallel: int, jobs: list) -> None:
+    """Draw the jobs, the first share here and the others in forked children."""
+    parts = share_out(jobs, parallel)
+    children = [_fork_drawer(part) for part in parts[1:]]
+    try:
+        for function, args, _ in parts[0]:
+            _draw(function, args)
+    finally:
+        _wait_for(children)
+
+
+_WARM_UP = (0, [], False)  # the batch that asks the worker to warm its layouts (Plotter.warm_up)
 _FRAME = "<Q"  # each batch is its pickle's length, then the pickle
 
 
@@ -237,25 +265,78 @@ def _pending(fd: int) -> bool:
     return bool(select.select([fd], [], [], 0)[0])
 
 
-def _serve(fd: int) -> None:
-    """The worker's loop: draw each (parallel, jobs) batch from the pipe `fd` until it ends. A
-    warm-up is skipped when a batch already waits: drawing it warms its layouts anyway."""
+class _Partner:
+    """A drawing process the worker forks before it draws anything, fed through a pipe of its
+    own: it draws the batches drawn beside the worker. A child forked at the last level instead
+    would pay, in its first figures and in the worker's, for the pages the fork left shared
+    (copy on write: ~50 ms each); this one pays during the solve, as it warms its layouts."""
+
+    def __init__(self):
+        read, write = os.pipe()
+        self.pid = _fork(lambda: _partner_loop(read, write))
+        os.close(read)
+        try:  # a batch (a grid, its displacements) can exceed a pipe's 64 KiB: no wait to send it
+            import fcntl
+            fcntl.fcntl(write, fcntl.F_SETPIPE_SZ, 1 << 20)
+        except (ImportError, AttributeError, OSError):
+            pass
+        self.pipe = os.fdopen(write, "wb")
+
+    def send(self, batch) -> None:
+        data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+        self.pipe.write(struct.pack(_FRAME, len(data)) + data)
+        self.pipe.flush()
+
+    def close(self) -> None:
+        """End its pipe and wait for it; raise if it failed."""
+        self.pipe.close()
+        _wait_for([self.pid])
+
+
+def _partner_loop(fd: int, worker_end: int) -> None:
+    from . import plots
+
+    os.close(worker_end)  # (the fork's copy: else the pipe would never end)
+    while (batch := _receive(fd)) is not None:
+        _, jobs, _ = batch
+        for function, args, _ in jobs:
+            _draw(function, args)
+        if not jobs:  # (what run.py draws beside the worker: the line plots)
+            plots.warm_up(stop=lambda: _pending(fd), layouts=plots.LINE_LAYOUTS)
+
+
+def _serve(fd: int, partner: bool = False) -> None:
+    """The worker's loop: draw each (parallel, jobs, beside) batch from the pipe `fd` until it
+    ends; a batch `beside` goes to the partner (`_Partner`) or, without one, to a child forked
+    for it. A warm-up stops when a batch waits: drawing it warms its layouts anyway; with a
+    partner, the partner warms (the worker's own layouts are the reference maps')."""
     from . import plots
     # matplotlib itself (plots imports it at its first figure): ~0.5 s, done while the parent
     # builds the model instead of when the first map arrives
     from matplotlib.backends import backend_agg  # noqa: F401
     from matplotlib import figure  # noqa: F401
 
-    while (batch := _receive(fd)) is not None:
-        parallel, jobs = batch
-        if jobs:
-            _draw_batch(parallel, jobs)
-        elif not _pending(fd):
-            plots.warm_up()
+    partner = _Partner() if partner else None
+    beside = []  # the drawers of `submit_beside` without a partner, waited for at the end
+    try:
+        while (batch := _receive(fd)) is not None:
+            parallel, jobs, detached = batch
+            if partner is not None and (detached or not jobs):
+                partner.send(batch)
+            elif detached:
+                beside.append(_fork_drawer(jobs))
+            elif jobs:
+                _draw_batch(parallel, jobs)
+            else:
+                plots.warm_up(stop=lambda: _pending(fd))
+    finally:
+        _wait_for(beside)
+        if partner is not None:
+            partner.close()
 
 
 if __name__ == "__main__":
-    _serve(sys.stdin.fileno())
+    _serve(sys.stdin.fileno(), partner="--partner" in sys.argv[1:])
     # every figure is written (atomically) and nothing else is pending: skip the interpreter's
     # tear-down of matplotlib's modules, ~0.1 s the run would wait for
     sys.stderr.flush()

@@ -58,12 +58,19 @@ def kept_figure(layout: str):
     return kept
 
 
-def warm_up() -> None:
-    """Draw each kept layout that no figure drew yet once, to no file, so that its ticks and
-    renderer exist: the plot worker does it while the model is solved."""
-    for layout in _LAYOUTS:
+LINE_LAYOUTS = ("iop_apex", "si_profile")
+
+
+def warm_up(stop=lambda: False, layouts=None) -> None:
+    """Draw each kept layout (of `layouts`, default all) that no figure drew yet once, to no
+    file, so that its ticks and renderer exist: the plot worker does it while the model is
+    solved. Before each layout `stop()` is asked whether to end here (figures are waiting:
+    the worker draws them instead, a cold layout costing less than a warm-up)."""
+    for layout in _LAYOUTS if layouts is None else layouts:
         if layout in _KEPT:
             continue
+        if stop():
+            return
         fig, ax, *_ = kept_figure(layout)
         ax.plot([-4.0, 4.0], [-4.0, 4.0])
         fig.canvas.draw()

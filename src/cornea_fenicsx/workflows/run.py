@@ -223,15 +223,16 @@ class Job:
 
     def _write_level(self, rec) -> None:
         disp = self.model.gather_displacement()
-        self.fields.write(rec.iop_mmHg, disp)
-        path_state = self.path.restart_state() if self.path is not None else {}  # (collective)
         if self.rank0:
             self.displacements.append(disp)
             if "d_max" in self.steps[-1] and self.scene.output.clinical:
                 grid, shown = self._shown(disp)
                 self.steps[-1]["clinical"] = clinical_snapshot(grid, shown, self._reference_state, True)
             if self.path is None and len(self.steps) == self._n_levels:
-                self._submit_final_figures()
+                self._submit_final_figures()  # before the fields: the run waits for them at its end
+        self.fields.write(rec.iop_mmHg, disp)
+        path_state = self.path.restart_state() if self.path is not None else {}  # (collective)
+        if self.rank0:
             self._write_tables(status="running")
             write_restart(self.outdir / "restart.npz", scene_to_toml(self.scene), self.steps,
                           self.displacements, rec.iop_mmHg, rec.next_increment, **path_state)
@@ -333,20 +334,30 @@ class Job:
 
     def _submit_final_figures(self) -> None:
         """The figures of the last converged level (rank 0), submitted as soon as it is known
-        to be the last, so that they are drawn while the run writes its tables and closes."""
+        to be the last, so that they are drawn while the run writes its tables and closes. The
+        line plots go first, beside the worker, when two processes draw: they need no clinical
+        state, and are drawn while it is computed."""
         grid, final = self._shown(self.displacements[-1])
+        plotter, beside = self.plotter, self.drawing >= 2
+        lines = self._line_jobs(grid, final) if plotter is not None else []
+        if beside and lines:
+            plotter.submit_beside(lines)
         final_state = self._clinical_state(final) if self.scene.output.clinical else None
         self._final = grid, final, final_state
-        if self.plotter is None:
-            return
+        if plotter is not None:
+            maps = self._map_jobs("final", final_state)
+            plotter.submit_batch(maps if beside else maps + lines, parallel=max(1, self.drawing - beside))
+
+    def _line_jobs(self, grid, final) -> list:
+        """The plot jobs of the last level's line plots (IOP-apex, the SI profile, a damage
+        progression)."""
         title = f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, N_L={grid.params.n_layers}"
-        jobs = self._map_jobs("final", final_state) + [
-            ("plot_iop_apex", (self.outdir / "iop_apex.png", list(self.steps), title,
-                               self.path.limit_points if self.path is not None else []), 1.0),
-            ("plot_si_profile", (self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"]), 1.0)]
+        jobs = [("plot_iop_apex", (self.outdir / "iop_apex.png", list(self.steps), title,
+                                   self.path.limit_points if self.path is not None else []), 1.0),
+                ("plot_si_profile", (self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"]), 1.0)]
         if self.progression is not None:
             jobs.append(("plot_progression", (self.outdir / "progression.png", list(self.steps)), 1.5))
-        self.plotter.submit_batch(jobs, parallel=self.drawing)
+        return jobs
 
     def _map_jobs(self, label: str, state) -> list:
         """The plot jobs of a clinical state's maps (none for a fit's error), with their costs
