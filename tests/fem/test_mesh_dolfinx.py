@@ -41,3 +41,23 @@ def test_loaded_mesh_matches_the_grid(symmetry, tmp_path_factory, small_mesh):
     verts = np.array([f2v.links(f) for f in post]) if len(post) else np.zeros((0, 4), int)
     geom_nodes = dolfinx.mesh.entities_to_geometry(msh, 0, verts.ravel().astype(np.int32)).ravel()
     assert np.all(grid.node_ijs[cm.node_grid_index[geom_nodes], 2] == 0)
+
+
+@pytest.mark.parametrize("symmetry", ["full", "half"])
+def test_the_mesh_made_from_the_grid_is_the_one_dolfinx_reads_from_its_msh(symmetry, small_mesh):
+    """The run makes the dolfinx mesh from the grid (no gmsh); it must be what dolfinx reads from
+    the cached .msh: the same nodes (to the file's last digit) and cells in the same local order
+    on every rank, the same cell and facet tags."""
+    from cornea_fenicsx.fem.mesh import read_msh
+
+    cm = small_mesh(n_meridian=10, n_layers=3, symmetry=symmetry)
+    data = read_msh(cm.msh_path, cm.comm)
+    made, read = cm.mesh, data.mesh
+    np.testing.assert_array_equal(made.geometry.input_global_indices, read.geometry.input_global_indices)
+    np.testing.assert_allclose(made.geometry.x, read.geometry.x, rtol=0, atol=1e-14)  # (the file's digits)
+    np.testing.assert_array_equal(made.geometry.dofmaps[0], read.geometry.dofmaps[0])
+    for dim in (3, 2):
+        assert made.topology.index_map(dim).size_local == read.topology.index_map(dim).size_local
+    for mine, theirs in ((cm.cell_tags, data.cell_tags), (cm.facet_tags, data.facet_tags)):
+        np.testing.assert_array_equal(mine.indices, theirs.indices)
+        np.testing.assert_array_equal(mine.values, theirs.values)

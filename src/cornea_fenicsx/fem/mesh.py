@@ -1,5 +1,6 @@
-"""The hexahedral cornea mesh: the structured grid written as a gmsh model, cached as .msh and
-loaded into dolfinx with its tags and each vertex's grid indices (i, j, s).
+"""The hexahedral cornea mesh: the structured grid written as a gmsh model, cached as .msh, and
+distributed with dolfinx (from the grid: the same cells, nodes and tags as the .msh) with its
+tags and each vertex's grid indices (i, j, s).
 
 The grid itself (node positions, hexahedra, boundary quads) is computed in `geometry/grid.py`; gmsh
 holds it as discrete entities with physical groups — one volume group per layer (tag = layer
@@ -96,9 +97,14 @@ class CorneaMesh:
 
 def create(geometry: CorneaGeometry, params: MeshParameters, comm=None,
            cache_dir: Path | None = None) -> CorneaMesh:
-    """Build (or load from the cache) the cornea mesh and distribute it over `comm`."""
+    """Build the cornea mesh and distribute it over `comm`; its .msh is written to the cache
+    if absent (for gmsh, ParaView, other codes: the run itself does not read it back).
+
+    The dolfinx mesh and its tags are made from the grid directly, as dolfinx would read them
+    from the .msh: the same cells in the same order (by layer), the same nodes, the same tags
+    (`tests/fem/test_mesh_dolfinx.py` compares the two). Reading it through gmsh cost every
+    run gmsh's import and the file's parse, ~0.1 s of the demo's start."""
     from mpi4py import MPI
-    import dolfinx.io.gmsh
 
     comm = MPI.COMM_WORLD if comm is None else comm
     grid = reference_grid(geometry, params)
@@ -108,32 +114,59 @@ def create(geometry: CorneaGeometry, params: MeshParameters, comm=None,
         cache_dir.mkdir(parents=True, exist_ok=True)
         write_msh(grid, path)
     comm.barrier()
-    data = _read_msh(path, comm)
-    msh = data.mesh
+    msh, cell_tags, facet_tags = _mesh_of_grid(grid, comm)
     node_grid_index = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
     error = np.max(np.abs(msh.geometry.x - grid.nodes[node_grid_index]), initial=0.0)
     if error > 1e-10:  # dolfinx's node numbering differs from the one assumed here
         raise RuntimeError(f"mesh nodes do not match the grid after loading (error {error:g})")
     tdim = msh.topology.dim
     msh.topology.create_connectivity(tdim - 1, tdim)
-    return CorneaMesh(geometry, params, grid, msh, data.cell_tags, data.facet_tags,
-                      node_grid_index, path)
+    return CorneaMesh(geometry, params, grid, msh, cell_tags, facet_tags, node_grid_index, path)
+
+
+def _mesh_of_grid(grid: StructuredGrid, comm):
+    """(dolfinx mesh, cell tags = layer k, facet tags = FACET_TAGS) of the grid, distributed from
+    rank 0 as `dolfinx.io.gmsh.model_to_mesh` distributes the .msh `write_msh` makes of it."""
+    import dolfinx.graph
+    import dolfinx.mesh
+    from dolfinx.io.utils import distribute_entity_data
+
+    root = comm.rank == 0
+    order = np.argsort(grid.cell_ijk[:, 2], kind="stable")  # by layer, as write_msh adds them
+    hexes = grid.hexes[order] if root else np.empty((0, 8), dtype=np.int64)
+    msh = _distributed_hexes(hexes, grid.nodes if root else np.empty((0, 3)), comm)
+    quads = [grid.facets[name] for name in grid.facets] if root else []
+    quad_tags = [np.full(len(q), FACET_TAGS[name]) for name, q in zip(grid.facets, quads)] if root else []
+    tagged = {3: (hexes, grid.cell_ijk[order, 2] if root else np.empty(0)),
+              2: (np.concatenate(quads) if quads else np.empty((0, 4), dtype=np.int64),
+                  np.concatenate(quad_tags) if quad_tags else np.empty(0))}
+    tags = []
+    for dim, (entities, values) in tagged.items():
+        local, local_values = distribute_entity_data(msh, dim, entities.astype(np.int64), values.astype(np.int32))
+        msh.topology.create_connectivity(dim, 3)
+        tags.append(dolfinx.mesh.meshtags_from_entities(
+            msh, dim, dolfinx.graph.adjacencylist(local), local_values.astype(np.int32, copy=False)))
+    return msh, tags[0], tags[1]
+
+
+def _distributed_hexes(hexes: np.ndarray, nodes: np.ndarray, comm):
+    """A dolfinx mesh of hexahedra given in gmsh's node order (rank 0's; empty elsewhere)."""
+    import basix.ufl
+    import dolfinx.mesh
+    from dolfinx.io.gmsh import cell_perm_array
+
+    perm = cell_perm_array(dolfinx.mesh.CellType.hexahedron, 8)  # gmsh -> dolfinx order
+    element = basix.ufl.element("Lagrange", "hexahedron", 1, shape=(3,))
+    return dolfinx.mesh.create_mesh(comm, hexes[:, perm].astype(np.int64), element, nodes)
 
 
 def display_mesh(geometry: CorneaGeometry, grid: StructuredGrid, comm) -> CorneaMesh:
     """The grid's hexahedra as a dolfinx mesh made directly, without gmsh, tags or a cache file:
     to show fields on a grid that is not solved (the whole cornea of a reduced model), where
     reading a .msh through gmsh took as long as ten levels' fields."""
-    import basix.ufl
-    import dolfinx.mesh
-    from dolfinx.io.gmsh import cell_perm_array
-
-    perm = cell_perm_array(dolfinx.mesh.CellType.hexahedron, 8)  # grid (gmsh) -> dolfinx order
     root = comm.rank == 0
-    cells = grid.hexes[:, perm] if root else np.empty((0, 8), dtype=np.int64)
-    x = grid.nodes if root else np.empty((0, 3))
-    element = basix.ufl.element("Lagrange", "hexahedron", 1, shape=(3,))
-    msh = dolfinx.mesh.create_mesh(comm, cells.astype(np.int64), element, x)
+    msh = _distributed_hexes(grid.hexes if root else np.empty((0, 8), dtype=np.int64),
+                             grid.nodes if root else np.empty((0, 3)), comm)
     node_grid_index = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
     return CorneaMesh(geometry, grid.params, grid, msh, None, None, node_grid_index, None)
 
@@ -153,8 +186,8 @@ def with_nodes(cmesh: CorneaMesh, nodes: np.ndarray) -> CorneaMesh:
     return dataclasses.replace(cmesh, grid=dataclasses.replace(cmesh.grid, nodes=nodes.copy()))
 
 
-def _read_msh(path: Path, comm):
-    """Read the .msh on rank 0 (quietly) and distribute it with dolfinx."""
+def read_msh(path: Path, comm):
+    """Read a .msh on rank 0 (quietly) and distribute it with dolfinx (its MeshData)."""
     import gmsh
     import dolfinx.io.gmsh
 
