@@ -150,6 +150,21 @@ def test_truss_residual_equals_global_numpy(model, amp):
     b.destroy()
 
 
+@pytest.mark.parametrize("chunk", [7, 1000])
+def test_truss_residual_in_chunks_equals_the_numpy_reference(model, chunk, monkeypatch):
+    """The forces evaluated RESIDUAL_CHUNK trusses at a time (chunks that split each law's
+    trusses, a last one shorter) are those of the whole trusswork at once."""
+    from cornea_fenicsx.fem import truss_assembly
+
+    U = smooth_field(model.cmesh.grid, 4e-2)
+    _, forces_ref, _ = numpy_reference(model, U)
+    monkeypatch.setattr(truss_assembly, "RESIDUAL_CHUNK", chunk)
+    b = truss_residual(model, model.trusses, U)
+    np.testing.assert_allclose(b.array.reshape(-1, 3), forces_ref[owned_grid_nodes(model)],
+                               rtol=0, atol=1e-12 * np.abs(forces_ref).max())
+    b.destroy()
+
+
 @pytest.mark.parametrize("amp", [1e-2, 4e-2])
 def test_truss_residual_is_the_energy_gradient(model, amp):
     """R·d = d/dt E(u + t d), fourth-order central differences of the MPI-reduced energy."""

@@ -15,7 +15,9 @@ held ~20 % of a 255k-dof GMRES + GAMG run's peak memory (docs/performance.md).
 
 The 6x6 blocks are evaluated TANGENT_CHUNK trusses at a time, one law per chunk: the tangent
 of all trusses at once (the blocks and the kernel's temporaries, ~400 B a truss) was the peak
-of every large run, ~0.45 GiB above the assembled state at 255k dofs.
+of every large run, ~0.45 GiB above the assembled state at 255k dofs. The forces likewise,
+RESIDUAL_CHUNK at a time (their temporaries ~130 B a truss), and only each end's flat dofs are
+kept (the (t, 6) dof table and the two ends' concatenation, 96 B a truss, are not).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from .dofmap import GridDofMap, owned_grid_cells
 
 DIRECT_INSERTION_ABOVE = 250_000  # trusses on a rank (~100k dofs of the quarter model): beyond, memory first
 TANGENT_CHUNK = 1 << 16           # trusses whose 6x6 blocks are evaluated at once (~20 MB of blocks)
+RESIDUAL_CHUNK = 1 << 18          # trusses whose forces are evaluated at once (~35 MB of temporaries)
 
 
 class TrussAssembler:
@@ -55,9 +58,7 @@ class TrussAssembler:
         self.V = V
         self._coo = self._keep = None
         self.insert_directly = len(self.L) > DIRECT_INSERTION_ABOVE
-        bs = V.dofmap.index_map_bs
-        self._flat = (bs * self.dofs[:, :, None] + np.arange(3)).reshape(-1, 6)  # (t, 6)
-        self._setup_fast_residual()
+        self._setup_fast_residual(V.dofmap.index_map_bs)
 
     # -- kinematics ------------------------------------------------------------------------
     def positions(self, u_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -77,16 +78,15 @@ class TrussAssembler:
         return stretch, force
 
     # -- residual ----------------------------------------------------------------------------
-    def _setup_fast_residual(self) -> None:
+    def _setup_fast_residual(self, bs: int) -> None:
         """Precomputed arrays of the residual-only path (called at every DR iteration): the
         trusses reordered so each law's are contiguous (slices, not boolean masks), the flat
         dof indices of both ends, and the reference edge vectors X_b − X_a."""
         self._order = order = np.argsort(~self.collagen, kind="stable")  # collagen first
         self._n_collagen = int(self.collagen.sum())
-        flat = self._flat[order]
+        flat = (bs * self.dofs[order, :, None] + np.arange(3)).reshape(-1, 6)  # (t, 6)
         self._flat_a = np.ascontiguousarray(flat[:, :3].ravel())
         self._flat_b = np.ascontiguousarray(flat[:, 3:].ravel())
-        self._flat_ab = np.concatenate([self._flat_a, self._flat_b])
         self._dX = np.ascontiguousarray(self.X[order, 1] - self.X[order, 0])
         self._L_sorted = self.L[order]
         self._A_sorted = self.A[order]
@@ -109,20 +109,24 @@ class TrussAssembler:
         """b += internal truss forces (local ghosted array; the caller reverse-scatters).
 
         The same forces as `truss_forces_and_tangents` (T_b = P A n on node b, −T_b on node a)
-        by a leaner path: gathers with np.take, law evaluation on contiguous slices, one
-        bincount."""
-        d = self._edges(u_local, 0, len(self.L))
+        by a leaner path: gathers with np.take, law evaluation on contiguous slices of one law,
+        one bincount per chunk of at most RESIDUAL_CHUNK trusses (the temporaries of all
+        trusses at once, ~130 B a truss, were DR's peak at 1M dofs)."""
+        nc, n = self._n_collagen, len(self.L)
+        for first, end, law in ((0, nc, self.laws.collagen), (nc, n, self.laws.crosslink)):
+            for start in range(first, end, RESIDUAL_CHUNK):
+                self._add_forces(b_local, u_local, start, min(start + RESIDUAL_CHUNK, end), law)
+
+    def _add_forces(self, b_local, u_local, start: int, stop: int, law) -> None:
+        """b += the forces of trusses start..stop−1 (residual order, one law)."""
+        d = self._edges(u_local, start, stop)
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
-        lam = length / self._L_sorted
-        nc = self._n_collagen
-        stress = np.empty_like(lam)
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _tangent_chunks
-            stress[:nc] = self.laws.collagen.stress(lam[:nc])
-            stress[nc:] = self.laws.crosslink.stress(lam[nc:])
-            d *= (stress * self._A_sorted / length)[:, None]  # T_b = P A (x_b − x_a)/l
+            stress = law.stress(length / self._L_sorted[start:stop])
+            d *= (stress * self._A_sorted[start:stop] / length)[:, None]  # T_b = P A (x_b − x_a)/l
         t_b = d.ravel()
-        b_local += np.bincount(self._flat_ab, weights=np.concatenate([-t_b, t_b]),
-                               minlength=len(b_local))
+        ends = np.concatenate([self._flat_a[3 * start:3 * stop], self._flat_b[3 * start:3 * stop]])
+        b_local += np.bincount(ends, weights=np.concatenate([-t_b, t_b]), minlength=len(b_local))
 
     def energy(self, u_local: np.ndarray) -> float:
         """Rank-local truss energy Σ A L ψ(λ) (N mm); reduce over ranks for the total."""
@@ -140,7 +144,8 @@ class TrussAssembler:
         bs = self.V.dofmap.index_map_bs
         is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
         is_bc[bc_dofs_local] = True
-        flat = self._flat[self._order]                # the tangent's order: the residual's
+        flat = np.concatenate([self._flat_a.reshape(-1, 3), self._flat_b.reshape(-1, 3)], axis=1)  # (t, 6),
+        # in the tangent's order: the residual's
         fb = is_bc[flat]                                                  # (t, 6)
         self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1, 36)
         self._local_rows = flat.astype(PETSc.IntType)  # (t, 6): one 6x6 block a truss
