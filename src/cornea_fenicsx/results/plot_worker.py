@@ -6,8 +6,8 @@ core per MPI rank, so on rank 0 a `Plotter` starts a worker interpreter as soon 
 valid (`start_plotter`, before this process imports dolfinx); it imports matplotlib while the
 model is built, draws the reference maps during the solve, then warms the layouts they did not
 (`warm_up`), and draws the figures of the last level while the run writes its tables: the
-line plots in a child forked at once (`submit_beside`), the maps once their clinical state is
-computed.
+line plots at once, beside it (`submit_beside`: in its partner, a drawing process it forks at
+its start, or else in a child forked for them), the maps once their clinical state is computed.
 `close()` waits for them, so every figure exists when the run returns.
 
 A worker is `python -m cornea_fenicsx.results.plot_worker` with CORNEA_PLOT_WORKER=1 in its
@@ -146,9 +146,9 @@ class Plotter:
         self._put(jobs, parallel, beside=False)
 
     def submit_beside(self, jobs: list) -> None:
-        """Draw the (function, args, cost) jobs in one process forked for them, beside the
-        worker, which goes on with the next batch at once: for figures whose data is known
-        before the next batch's is computed."""
+        """Draw the (function, args, cost) jobs beside the worker, which goes on with the next
+        batch at once: in its partner (`_Partner`) or else in a process forked for them. For
+        figures whose data is known before the next batch's is computed."""
         self._put(jobs, 1, beside=True)
 
     def _put(self, jobs: list, parallel: int, beside: bool) -> None:
@@ -330,9 +330,11 @@ def _serve(fd: int, partner: bool = False) -> None:
             else:
                 plots.warm_up(stop=lambda: _pending(fd))
     finally:
-        _wait_for(beside)
-        if partner is not None:
-            partner.close()
+        try:
+            _wait_for(beside)
+        finally:
+            if partner is not None:
+                partner.close()
 
 
 if __name__ == "__main__":
