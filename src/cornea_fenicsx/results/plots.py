@@ -112,14 +112,14 @@ def _png_of_canvas(canvas) -> bytes:
     """What the Agg canvas holds, as an RGB PNG."""
     from matplotlib import __version__
 
-    rgb = np.asarray(canvas.buffer_rgba())[..., :3]
-    return png_bytes(rgb, f"matplotlib version{__version__}, https://matplotlib.org/")
+    return png_bytes(np.asarray(canvas.buffer_rgba()), f"matplotlib version{__version__}, https://matplotlib.org/")
 
 
 def png_bytes(rgb: np.ndarray, software: str = "") -> bytes:
-    """An 8-bit RGB image (rows, columns, 3) as PNG, written here: rows unfiltered, deflate at
-    level 3. A figure is mostly flat colour, so this is smaller than Pillow's adaptive filters
-    and 2.5x faster (the figure's opaque background needs no alpha channel either)."""
+    """An 8-bit RGB image (rows, columns, 3 or 4: an alpha channel is dropped) as PNG, written
+    here: rows unfiltered, deflate at level 3. A figure is mostly flat colour, so this is
+    smaller than Pillow's adaptive filters and 2.5x faster (the figure's opaque background
+    needs no alpha channel either)."""
     import struct
     import zlib
 
@@ -127,8 +127,9 @@ def png_bytes(rgb: np.ndarray, software: str = "") -> bytes:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
     h, w, _ = rgb.shape
-    rows = np.zeros((h, 1 + 3 * w), dtype=np.uint8)  # each row: filter type 0, then its pixels
-    rows[:, 1:] = rgb.reshape(h, 3 * w)
+    rows = np.empty((h, 1 + 3 * w), dtype=np.uint8)  # each row: filter type 0, then its pixels
+    rows[:, 0] = 0
+    rows[:, 1:].reshape(h, w, 3)[...] = rgb[..., :3]  # one copy, also from RGBA (no reshape copy)
     text = chunk(b"tEXt", b"Software\0" + software.encode("latin-1")) if software else b""
     return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + text
             + chunk(b"IDAT", zlib.compress(rows.tobytes(), 3)) + chunk(b"IEND", b""))
