@@ -110,8 +110,8 @@ class TrussAssembler:
 
         The same forces as `truss_forces_and_tangents` (T_b = P A n on node b, −T_b on node a)
         by a leaner path: gathers with np.take, law evaluation on contiguous slices of one law,
-        one bincount per chunk of at most RESIDUAL_CHUNK trusses (the temporaries of all
-        trusses at once, ~130 B a truss, were DR's peak at 1M dofs)."""
+        a bincount per end and chunk of at most RESIDUAL_CHUNK trusses (the temporaries of all
+        trusses at once are ~130 B a truss: 0.3 GB at 1M dofs)."""
         nc, n = self._n_collagen, len(self.L)
         for first, end, law in ((0, nc, self.laws.collagen), (nc, n, self.laws.crosslink)):
             for start in range(first, end, RESIDUAL_CHUNK):
@@ -124,9 +124,9 @@ class TrussAssembler:
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _tangent_chunks
             stress = law.stress(length / self._L_sorted[start:stop])
             d *= (stress * self._A_sorted[start:stop] / length)[:, None]  # T_b = P A (x_b − x_a)/l
-        t_b = d.ravel()
-        ends = np.concatenate([self._flat_a[3 * start:3 * stop], self._flat_b[3 * start:3 * stop]])
-        b_local += np.bincount(ends, weights=np.concatenate([-t_b, t_b]), minlength=len(b_local))
+        t_b, m = d.ravel(), len(b_local)  # +T_b on node b, −T_b on node a: no concatenated copies
+        b_local += np.bincount(self._flat_b[3 * start:3 * stop], weights=t_b, minlength=m)
+        b_local -= np.bincount(self._flat_a[3 * start:3 * stop], weights=t_b, minlength=m)
 
     def energy(self, u_local: np.ndarray) -> float:
         """Rank-local truss energy Σ A L ψ(λ) (N mm); reduce over ranks for the total."""
@@ -144,8 +144,8 @@ class TrussAssembler:
         bs = self.V.dofmap.index_map_bs
         is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
         is_bc[bc_dofs_local] = True
-        flat = np.concatenate([self._flat_a.reshape(-1, 3), self._flat_b.reshape(-1, 3)], axis=1)  # (t, 6),
-        # in the tangent's order: the residual's
+        # (t, 6) flat dofs in the tangent's order, which is the residual's
+        flat = np.concatenate([self._flat_a.reshape(-1, 3), self._flat_b.reshape(-1, 3)], axis=1)
         fb = is_bc[flat]                                                  # (t, 6)
         self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1, 36)
         self._local_rows = flat.astype(PETSc.IntType)  # (t, 6): one 6x6 block a truss
