@@ -121,12 +121,13 @@ class TrussAssembler:
         """b += the forces of trusses start..stop−1 (residual order, one law)."""
         d = self._edges(u_local, start, stop)
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        m = len(b_local)
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _tangent_chunks
             stress = law.stress(length / self._L_sorted[start:stop])
             d *= (stress * self._A_sorted[start:stop] / length)[:, None]  # T_b = P A (x_b − x_a)/l
-        t_b, m = d.ravel(), len(b_local)  # +T_b on node b, −T_b on node a: no concatenated copies
-        b_local += np.bincount(self._flat_b[3 * start:3 * stop], weights=t_b, minlength=m)
-        b_local -= np.bincount(self._flat_a[3 * start:3 * stop], weights=t_b, minlength=m)
+            t_b = d.ravel()  # +T_b on node b, −T_b on node a: no concatenated copies
+            b_local += np.bincount(self._flat_b[3 * start:3 * stop], weights=t_b, minlength=m)
+            b_local -= np.bincount(self._flat_a[3 * start:3 * stop], weights=t_b, minlength=m)
 
     def energy(self, u_local: np.ndarray) -> float:
         """Rank-local truss energy Σ A L ψ(λ) (N mm); reduce over ranks for the total."""
