@@ -9,14 +9,15 @@ the process, peak memory per rank, DR iterations. Three scenes:
 * `keratoconus`: the keratoconus demo (half model, d_max = 1, 10 levels to 15 mmHg).
 
 Methods: Newton + LU (MUMPS; `newton-lu-every` with a Jacobian every iteration, the default
-reuses it where an iteration cut ||R|| tenfold), Newton + GMRES/GAMG, DR with the column-block mass (Lanczos
-scale) and DR with the V-cycle mass (`mass = "multigrid"`): Lanczos scale with spectral or
-Rayleigh damping, the defaults (the V-cycle's bound λ_max ≤ 1, Rayleigh damping, the
+reuses it where an iteration cut ||R|| tenfold), Newton + GMRES/GAMG, DR with the column-block
+mass (Lanczos scale) and DR with the V-cycle mass (`mass = "multigrid"`): Lanczos scale with
+spectral or Rayleigh damping, the defaults (the V-cycle's bound λ_max ≤ 1, Rayleigh damping, the
 automatic stiffness damping), and the defaults with β = 0 (safety 1.1: the V-cycle DR before
 the stiffness damping) or β = 0.25 (safety 1.3) from the start.
 Equal tolerance: DR stops at ||R|| <= 1e-10 ||F||; Newton ends below that (||R|| <= atol =
-1e-12 N, ~1e-11 ||F||, whether its last step is a Newton or a chord step). Prints one JSON row per case, writes benchmarks/out/dr_scaling.csv
-and docs/figures/dr_scaling.png (both atomically).
+1e-12 N, ~1e-11 ||F||, whether its last step is a Newton or a chord step). Prints one JSON row
+per case, writes benchmarks/out/dr_scaling.csv and docs/figures/dr_scaling.png (both
+atomically).
 
     python benchmarks/dr_scaling.py [--quick] [--only healthy-1level|healthy-ramp|keratoconus]
                                     [--methods NAME ...] [--large] [--plot-only]

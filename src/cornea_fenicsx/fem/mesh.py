@@ -131,22 +131,24 @@ def _mesh_of_grid(grid: StructuredGrid, comm):
     import dolfinx.mesh
     from dolfinx.io.utils import distribute_entity_data
 
-    root = comm.rank == 0
+    keep = _rank0_rows(comm)
     order = np.argsort(grid.cell_ijk[:, 2], kind="stable")  # by layer, as write_msh adds them
-    hexes = grid.hexes[order] if root else np.empty((0, 8), dtype=np.int64)
-    msh = _distributed_hexes(hexes, grid.nodes if root else np.empty((0, 3)), comm)
-    quads = [grid.facets[name] for name in grid.facets] if root else []
-    quad_tags = [np.full(len(q), FACET_TAGS[name]) for name, q in zip(grid.facets, quads)] if root else []
-    tagged = {3: (hexes, grid.cell_ijk[order, 2] if root else np.empty(0)),
-              2: (np.concatenate(quads) if quads else np.empty((0, 4), dtype=np.int64),
-                  np.concatenate(quad_tags) if quad_tags else np.empty(0))}
+    hexes, layers = grid.hexes[order][keep], grid.cell_ijk[order, 2][keep]
+    quads = np.concatenate(list(grid.facets.values()))[keep]
+    quad_tags = np.concatenate([np.full(len(q), FACET_TAGS[name]) for name, q in grid.facets.items()])[keep]
+    msh = _distributed_hexes(hexes, grid.nodes[keep], comm)
     tags = []
-    for dim, (entities, values) in tagged.items():
+    for dim, entities, values in ((3, hexes, layers), (2, quads, quad_tags)):
         local, local_values = distribute_entity_data(msh, dim, entities.astype(np.int64), values.astype(np.int32))
         msh.topology.create_connectivity(dim, 3)
         tags.append(dolfinx.mesh.meshtags_from_entities(
             msh, dim, dolfinx.graph.adjacencylist(local), local_values.astype(np.int32, copy=False)))
     return msh, tags[0], tags[1]
+
+
+def _rank0_rows(comm) -> slice:
+    """Every row on rank 0, none elsewhere: the ranks hold the grid; dolfinx distributes rank 0's."""
+    return slice(None) if comm.rank == 0 else slice(0)
 
 
 def _distributed_hexes(hexes: np.ndarray, nodes: np.ndarray, comm):
@@ -164,9 +166,8 @@ def display_mesh(geometry: CorneaGeometry, grid: StructuredGrid, comm) -> Cornea
     """The grid's hexahedra as a dolfinx mesh made directly, without gmsh, tags or a cache file:
     to show fields on a grid that is not solved (the whole cornea of a reduced model), where
     reading a .msh through gmsh took as long as ten levels' fields."""
-    root = comm.rank == 0
-    msh = _distributed_hexes(grid.hexes if root else np.empty((0, 8), dtype=np.int64),
-                             grid.nodes if root else np.empty((0, 3)), comm)
+    keep = _rank0_rows(comm)
+    msh = _distributed_hexes(grid.hexes[keep], grid.nodes[keep], comm)
     node_grid_index = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
     return CorneaMesh(geometry, grid.params, grid, msh, None, None, node_grid_index, None)
 

@@ -152,8 +152,6 @@ class Plotter:
         self._put(jobs, 1, beside=True)
 
     def _put(self, jobs: list, parallel: int, beside: bool) -> None:
-        if not jobs:  # (an empty batch would ask the worker to warm up)
-            return
         if self._worker is None:
             for function, args, _ in jobs:
                 _draw(function, args)
@@ -241,7 +239,7 @@ def _draw_batch(parallel: int, jobs: list) -> None:
         _wait_for(children)
 
 
-_WARM_UP = (0, [], False)  # the batch that asks the worker to warm its layouts (Plotter.warm_up)
+_WARM_UP = (0, [], False)  # parallel 0: the batch that asks to warm the layouts (Plotter.warm_up)
 _FRAME = "<Q"  # each batch is its pickle's length, then the pickle
 
 
@@ -298,11 +296,11 @@ def _partner_loop(fd: int, worker_end: int) -> None:
 
     os.close(worker_end)  # (the fork's copy: else the pipe would never end)
     while (batch := _receive(fd)) is not None:
-        _, jobs, _ = batch
+        parallel, jobs, _ = batch
+        if parallel == 0:  # _WARM_UP (what run.py draws beside the worker: the line plots)
+            plots.warm_up(stop=lambda: _pending(fd), layouts=plots.LINE_LAYOUTS)
         for function, args, _ in jobs:
             _draw(function, args)
-        if not jobs:  # (what run.py draws beside the worker: the line plots)
-            plots.warm_up(stop=lambda: _pending(fd), layouts=plots.LINE_LAYOUTS)
 
 
 def _serve(fd: int, partner: bool = False) -> None:
@@ -321,14 +319,15 @@ def _serve(fd: int, partner: bool = False) -> None:
     try:
         while (batch := _receive(fd)) is not None:
             parallel, jobs, detached = batch
-            if partner is not None and (detached or not jobs):
+            warm = parallel == 0  # _WARM_UP
+            if partner is not None and (detached or warm):
                 partner.send(batch)
             elif detached:
                 beside.append(_fork_drawer(jobs))
+            elif warm:
+                plots.warm_up(stop=lambda: _pending(fd))
             elif jobs:
                 _draw_batch(parallel, jobs)
-            else:
-                plots.warm_up(stop=lambda: _pending(fd))
     finally:
         try:
             _wait_for(beside)

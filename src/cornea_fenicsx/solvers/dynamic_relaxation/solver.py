@@ -72,18 +72,13 @@ matrix-free); why, its stability limit and the automatic β: `stiffness_damping.
 
 Steps taken back
 ----------------
-An iteration that raises ‖R‖₂ more than ``JUMP_FACTOR``-fold, or makes it non-finite, is no
-transient of the stable scheme but a step too long for the stiffness it ran into: from a mass
-built where the collagen was slack, the first steps of a large load step stretch fibrils into
-their exponential stiffening (60 × 5 at 15 mmHg from rest: ‖R‖ 2.4e-3 → 2.05, then 1e54). The
-step is taken back: u and its residual return to the last iterate, the mass is made
-``SLOW_DOWN`` times heavier, and the integration goes on from rest. Once ‖R‖₂ is below
-``RECOVERED`` times its value before the jump, the mass is rebuilt at the state reached, whose
-tangent sees the collagen the jump ran into (an assembly by the refresh rules in between ends
-the slow-down as well). The residual evaluation counts as an iteration, and its norm stays in
-the history. At most ``MAX_TAKE_BACKS`` per solve, and only for a mass that can be made
-heavier in place (the V-cycle mass; the others' rigorous bounds leave no such jump, and they
-keep their behaviour).
+An iteration that raises ‖R‖₂ more than ``JUMP_FACTOR``-fold (or to non-finite) is a step too
+long for the stiffness it ran into: a mass built on slack collagen lets the first steps stretch
+fibrils into their exponential stiffening. u and its residual return to the last iterate, the
+mass is made ``SLOW_DOWN`` times heavier and the integration goes on from rest; once ‖R‖₂ is
+below ``RECOVERED`` times its pre-jump value the mass is rebuilt at the state reached. At most
+``MAX_TAKE_BACKS`` per solve, only for a mass scalable in place (the V-cycle's); the evaluation
+counts as an iteration. Measured: docs/dynamic-relaxation.md, "Steps taken back".
 
 Termination
 -----------
