@@ -7,14 +7,15 @@ Each case is one `cornea run` of the healthy scene, quarter model, N_L = 5, one 
 peak memory per rank). The linear solvers are the shipped "lu" (MUMPS) and "gmres-gamg"
 (GMRES + GAMG, ksp_rtol = linear_rtol = 1e-3); LU stops at 255k dofs (its factor at 1M would
 not fit). "dr-multigrid" is dynamic relaxation with the V-cycle mass and its defaults, to
-‖R‖ ≤ 1e-10 ‖F‖ (Newton's last, quadratic step ends below that: equal tolerance). Rows are merged into benchmarks/out/scale.csv (cases not re-run are kept); the fits
+‖R‖ ≤ 1e-10 ‖F‖, "dr-two-grid" the same with the two-grid mass, which holds no assembled fine
+tangent (sizes whose N_M / 2 is even only) (Newton's last, quadratic step ends below that: equal tolerance). Rows are merged into benchmarks/out/scale.csv (cases not re-run are kept); the fits
 are printed and drawn in docs/figures/scale.png:
 
     time ~ a N^p (solve: the level's own wall time), memory ~ c N^q, over N >= 10k dofs, 1 rank
 
 and the crossover N* where the two solvers' time fits meet (workflows/memory.py's "auto" uses it).
 
-    python benchmarks/scale.py [--only lu gmres-gamg dr-multigrid speedup] [--sizes N_M ...] [--max-dofs N]
+    python benchmarks/scale.py [--only lu gmres-gamg dr-multigrid dr-two-grid speedup] [--sizes N_M ...] [--max-dofs N]
                                [--plot-only] [--quick]
 """
 
@@ -41,9 +42,13 @@ FIT_MIN_DOFS = 10_000
 FIELDS = ["case", "solver", "n_meridian", "n_layers", "ranks", "dofs", "status", "wall_s", "solve_s",
           "newton_iterations", "krylov_iterations", "krylov_per_newton", "peak_GiB_per_rank",
           "peak_GiB_total", "apex_mm", "dr_iterations"]
-SOLVERS = ("lu", "gmres-gamg", "dr-multigrid")
-DR = ['solver.method="dynamic-relaxation"', 'solver.dynamic_relaxation.mass="multigrid"',
-      "solver.dynamic_relaxation.rtol=1e-10"]
+SOLVERS = ("lu", "gmres-gamg", "dr-multigrid", "dr-two-grid")
+DR_MASS = {"dr-multigrid": "multigrid", "dr-two-grid": "two-grid"}
+
+
+def dr_overrides(solver: str) -> list[str]:
+    return ['solver.method="dynamic-relaxation"', f'solver.dynamic_relaxation.mass="{DR_MASS[solver]}"',
+            "solver.dynamic_relaxation.rtol=1e-10"]
 
 
 def dofs_of(n_meridian: int, n_layers: int = N_LAYERS) -> int:
@@ -54,10 +59,10 @@ def run_case(solver: str, n_m: int, ranks: int) -> dict:
     name = f"{solver}-{n_m}x{N_LAYERS}-n{ranks}"
     overrides = [f"mesh.n_meridian={n_m}", f"mesh.n_layers={N_LAYERS}", 'mesh.symmetry="quarter"',
                  "loading.iop_mmHg=[15.0]"]
-    overrides += DR if solver == "dr-multigrid" else [f'solver.newton.linear_solver="{solver}"']
+    overrides += dr_overrides(solver) if solver in DR_MASS else [f'solver.newton.linear_solver="{solver}"']
     r = run_cornea(SCENE, overrides, OUT / f"scale-{name}", ranks=ranks, timeout_s=6 * 3600)
     krylov = sum(e.get("linear_iterations", 0) for s in r["steps"] for e in s.get("solver", []))
-    newton = solver != "dr-multigrid"
+    newton = solver not in DR_MASS
     return {"case": name, "solver": solver, "n_meridian": n_m, "n_layers": N_LAYERS, "ranks": ranks,
             "dofs": r["dofs"], "status": r["status"], "wall_s": round(r["wall_s"], 2),
             "solve_s": round(r["ramp_s"], 2), "newton_iterations": r["iterations"] if newton else "",
@@ -76,6 +81,8 @@ def cases(only: list[str], max_dofs: float) -> list[tuple[str, int, int]]:
         out += [("gmres-gamg", n, 1) for n in SIZES]
     if "dr-multigrid" in only:
         out += [("dr-multigrid", n, 1) for n in SIZES]
+    if "dr-two-grid" in only:  # (its coarse grid N_M / 2 must be even for the quarter model)
+        out += [("dr-two-grid", n, 1) for n in SIZES if n % 4 == 0]
     if "speedup" in only:
         out += [(s, n, 2) for n in SPEEDUP_N_M for s in ("lu", "gmres-gamg") if s != "lu" or n <= LU_MAX_N_M]
     return [c for c in out if dofs_of(c[1]) <= max_dofs]
@@ -119,13 +126,14 @@ def report(rows: list[dict]) -> dict:
     n_star = crossover(fit)
     if n_star:
         print(f"the time fits cross at N* = {n_star:,.0f} dofs")
-    for other in ("lu", "gmres-gamg"):
-        if "dr-multigrid" in fit and other in fit:
-            (a1, p1), (a2, p2) = fit["dr-multigrid"]["time"], fit[other]["time"]
-            n_dr = crossover(fit, "dr-multigrid", other)
-            where = f"at N = {n_dr:,.0f} dofs" if n_dr else "nowhere"
-            print(f"dr-multigrid against {other}: time ~ N^{p1:.2f} against N^{p2:.2f}; the fits meet {where}"
-                  f"; at 1M dofs the fits give {a1 * 1e6 ** p1 / (a2 * 1e6 ** p2):.2f}x its time")
+    for dr in DR_MASS:
+        for other in ("lu", "gmres-gamg"):
+            if dr in fit and other in fit:
+                (a1, p1), (a2, p2) = fit[dr]["time"], fit[other]["time"]
+                n_dr = crossover(fit, dr, other)
+                where = f"at N = {n_dr:,.0f} dofs" if n_dr else "nowhere"
+                print(f"{dr} against {other}: time ~ N^{p1:.2f} against N^{p2:.2f}; the fits meet {where}"
+                      f"; at 1M dofs the fits give {a1 * 1e6 ** p1 / (a2 * 1e6 ** p2):.2f}x its time")
     by = {(r["solver"], int(r["n_meridian"]), int(r["ranks"])): r for r in rows if r["status"] == "ok"}
     for (solver, n_m, ranks), r in sorted(by.items()):
         one = by.get((solver, n_m, 1))
@@ -141,7 +149,7 @@ def plot(rows: list[dict], path: Path) -> None:
     fit = fits(rows)
     fig = Figure(figsize=(10, 4.2))
     axes = [fig.add_axes((0.07, 0.13, 0.40, 0.78)), fig.add_axes((0.57, 0.13, 0.40, 0.78))]
-    colours = {"lu": "tab:blue", "gmres-gamg": "tab:red", "dr-multigrid": "tab:green"}
+    colours = {"lu": "tab:blue", "gmres-gamg": "tab:red", "dr-multigrid": "tab:green", "dr-two-grid": "tab:purple"}
     for ax, key, label in ((axes[0], "solve_s", "solve wall time (s)"), (axes[1], "peak_GiB_per_rank", "peak memory per rank (GiB)")):
         for solver, colour in colours.items():
             for ranks, marker in ((1, "o"), (2, "s")):

@@ -122,7 +122,8 @@ class CorneaForms:
             residual += kappa * ufl.dot(u, N) * ufl.dot(v, N) * ds_limbus
         compile_form = lambda f: dolfinx.fem.form(f, jit_options=JIT_OPTIONS)  # noqa: E731
         self.residual = compile_form(residual)
-        self.jacobian = compile_form(ufl.derivative(residual, u, du))
+        self.jacobian_ufl = ufl.derivative(residual, u, du)  # (matrix_free.py: its action)
+        self.jacobian = compile_form(self.jacobian_ufl)
         self.pressure_load = compile_form(pressure_form)
         self.energy = compile_form(energy)
 

@@ -166,6 +166,13 @@ class CorneaModel(ModelObservables):
         if self.trusses is not None:
             self.trusses.add_tangent(J, self.u.x.array, self.bc_dofs)
 
+    def matrix_free_tangent(self):
+        """The tangent's action and column blocks without its matrix, at a state of their own
+        (`matrix_free.MatrixFreeTangent`; compiles the action's form: collective)."""
+        from .matrix_free import MatrixFreeTangent
+
+        return MatrixFreeTangent(self)
+
     def create_matrix(self) -> PETSc.Mat:
         """A new matrix with the Jacobian's sparsity (the caller destroys it)."""
         return fp.create_matrix(self.forms.jacobian)

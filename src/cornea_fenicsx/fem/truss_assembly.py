@@ -129,6 +129,37 @@ class TrussAssembler:
             b_local += np.bincount(self._flat_b[3 * start:3 * stop], weights=t_b, minlength=m)
             b_local -= np.bincount(self._flat_a[3 * start:3 * stop], weights=t_b, minlength=m)
 
+    def add_tangent_action(self, y_local: np.ndarray, u_local: np.ndarray, w_local: np.ndarray) -> None:
+        """y += K_t(u) w without the 6x6 blocks (local ghosted arrays; the caller reverse-scatters
+        y and zeroes w on Dirichlet dofs): per truss Kaa Δw = (α − β)(n·Δw) n + β Δw on node b
+        and its negative on node a, Δw = w_b − w_a, with `truss_response`'s α = A P'(λ)/L and
+        β = A P(λ)/l. RESIDUAL_CHUNK trusses at a time, as the forces."""
+        nc, n = self._n_collagen, len(self.L)
+        for first, end, law in ((0, nc, self.laws.collagen), (nc, n, self.laws.crosslink)):
+            for start in range(first, end, RESIDUAL_CHUNK):
+                self._add_action(y_local, u_local, w_local, start, min(start + RESIDUAL_CHUNK, end), law)
+
+    def _add_action(self, y_local, u_local, w_local, start: int, stop: int, law) -> None:
+        """y += K_t w of trusses start..stop−1 (residual order, one law)."""
+        d = self._edges(u_local, start, stop)
+        a, b = self._flat_a[3 * start:3 * stop], self._flat_b[3 * start:3 * stop]
+        dw = (np.take(w_local, b) - np.take(w_local, a)).reshape(-1, 3)
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        d /= length[:, None]  # n
+        area, rest = self._A_sorted[start:stop], self._L_sorted[start:stop]
+        with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: _tangent_chunks
+            stretch = length / rest
+            beta = law.stress(stretch) * area / length
+            alpha = law.stiffness(stretch) * area / rest
+            along = (alpha - beta) * np.einsum("ij,ij->i", d, dw)
+            dw *= beta[:, None]
+            d *= along[:, None]
+            dw += d
+            t_b = dw.ravel()
+            m = len(y_local)
+            y_local += np.bincount(b, weights=t_b, minlength=m)
+            y_local -= np.bincount(a, weights=t_b, minlength=m)
+
     def energy(self, u_local: np.ndarray) -> float:
         """Rank-local truss energy Σ A L ψ(λ) (N mm); reduce over ranks for the total."""
         xa, xb = self.positions(u_local)
@@ -182,11 +213,13 @@ class TrussAssembler:
         T.setPreallocationCOO(rows, cols)
         self._coo = T
 
-    def add_tangent(self, J, u_local: np.ndarray, bc_dofs_local: np.ndarray) -> None:
-        """J += truss tangent, skipping Dirichlet rows and columns. J must be assembled."""
+    def add_tangent(self, J, u_local: np.ndarray, bc_dofs_local: np.ndarray, insert: bool = False) -> None:
+        """J += truss tangent, skipping Dirichlet rows and columns. J must be assembled.
+        insert: set the blocks into J one by one (as above DIRECT_INSERTION_ABOVE), e.g. into a
+        matrix that keeps only some of them (matrix_free.py)."""
         if self._keep is None:
             self._set_keep(bc_dofs_local)
-        if self.insert_directly:
+        if self.insert_directly or insert:
             for start, stop, blocks in self._tangent_chunks(u_local):
                 rows = self._local_rows[start:stop]
                 J.setValuesLocalRCV(rows, rows, blocks, addv=PETSc.InsertMode.ADD_VALUES)

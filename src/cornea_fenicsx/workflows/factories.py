@@ -44,8 +44,17 @@ def make_solver(scene: Scene, model, monitor=None, linear_solver: str | None = N
             options = dataclasses.replace(options, linear_solver=chosen)
         return NewtonSolver(model, options, predictor=scene.solver.predictor)
     from ..solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
-    return RelaxationStepSolver(model, scene.solver.dynamic_relaxation, monitor=monitor,
-                                predictor=scene.solver.predictor)
+    options = scene.solver.dynamic_relaxation
+    return RelaxationStepSolver(model, options, monitor=monitor, predictor=scene.solver.predictor,
+                                two_grid=two_grid_levels(scene, model) if options.mass == "two-grid" else None)
+
+
+def two_grid_levels(scene: Scene, model):
+    """The coarse level of DR's two-grid mass: the scene's model on the grid of N_M / 2 whose
+    nodes are `model`'s (2i, 2j, s), and the transfer between them (fem/grid_transfer.py)."""
+    from ..fem.grid_transfer import TwoGridLevels, coarse_mesh
+
+    return TwoGridLevels(model, build_model(scene, model.comm, cmesh=coarse_mesh(model.cmesh)))
 
 
 def versions() -> dict:

@@ -111,6 +111,17 @@ class OutputParameters:
             require_bool(getattr(self, name), name)
 
 
+def _check_two_grid(mesh: MeshParameters) -> None:
+    """DR's two-grid mass solves its coarse level on the grid of N_M / 2 with the same symmetry,
+    which must itself be a valid grid of that part."""
+    n = mesh.n_meridian
+    if n % 2 or n < 8 or (mesh.symmetry != "full" and (n // 2) % 2):
+        need = "a multiple of 4" if mesh.symmetry != "full" else "even"
+        raise InputError("mesh.n_meridian", f'solver.dynamic_relaxation.mass = "two-grid" coarsens the grid '
+                         f"to N_M / 2: n_meridian must be {need} and >= 8 for the {mesh.symmetry} model "
+                         f"(got {n})")
+
+
 @dataclass(frozen=True)
 class Scene:
     geometry: CorneaGeometry = field(default_factory=CorneaGeometry)
@@ -137,6 +148,8 @@ class Scene:
         if self.damage.progression_steps and self.solver.method == "arc-length":
             raise InputError("damage.progression_steps", "a damage progression is stepped by Newton or "
                              "dynamic relaxation; use solver.method 'newton' or 'dynamic-relaxation'")
+        if self.solver.method == "dynamic-relaxation" and self.solver.dynamic_relaxation.mass == "two-grid":
+            _check_two_grid(self.resolved_mesh)
         if self.solver.newton.linear_solver == "ldlt" and self.loading.limbus not in SYMMETRIC_TANGENT_LIMBUS:
             raise InputError("solver.newton.linear_solver", f"'ldlt' needs a symmetric tangent (limbus "
                              f"{' or '.join(SYMMETRIC_TANGENT_LIMBUS)}); use 'direct' or 'lu'")

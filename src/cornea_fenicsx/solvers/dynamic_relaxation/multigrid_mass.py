@@ -77,6 +77,8 @@ class MultigridMass(ScaledMass):
     It owns its KSP (and so the V-cycle) and the region's IS; ``close()`` destroys them.
     """
 
+    ksp_options = V_CYCLE_OPTIONS  # under the KSP's prefix while PETSc reads them
+
     def __init__(self, options: DynamicRelaxationOptions, tangent, tangent_matrix: PETSc.Mat,
                  near_nullspace: Optional[PETSc.NullSpace] = None,
                  region_dofs: Optional[np.ndarray] = None):
@@ -155,10 +157,14 @@ class MultigridMass(ScaledMass):
         self._assemble_tangent(u)
         ksp = self._ksp if self._ksp is not None else self._create_ksp()
         ksp.setOperators(self.K)
-        with petsc_options.scoped(self.prefix, V_CYCLE_OPTIONS):
+        with petsc_options.scoped(self.prefix, self.ksp_options):
             ksp.setUp()  # GAMG reads its level options here
         if self.region is not None:
             solve_region_in_finest_smoother(ksp, self.region)
+        self._set_scale(r)
+
+    def _set_scale(self, r: PETSc.Vec) -> None:
+        """c in M = c B⁻¹ from θ ≈ λ_max(BK): the Lanczos estimate or BOUND_THETA."""
         o = self.options
         theta = self._lanczos_lambda_max(r) if o.mass_scale == "lanczos" else None
         theta = BOUND_THETA if theta is None else theta
@@ -173,7 +179,7 @@ class MultigridMass(ScaledMass):
     def _create_ksp(self) -> PETSc.KSP:
         ksp = PETSc.KSP().create(self.K.getComm())
         ksp.setOptionsPrefix(self.prefix)
-        with petsc_options.scoped(self.prefix, V_CYCLE_OPTIONS):
+        with petsc_options.scoped(self.prefix, self.ksp_options):
             ksp.setFromOptions()
         # the Lanczos estimate: CG run to lanczos_steps (no norm, so no convergence test)
         ksp.setComputeSingularValues(True)
@@ -193,7 +199,7 @@ class MultigridMass(ScaledMass):
             if b.norm() == 0.0:
                 return None
             x.set(0.0)
-            with petsc_options.scoped(self.prefix, V_CYCLE_OPTIONS):
+            with petsc_options.scoped(self.prefix, self.ksp_options):
                 ksp.solve(b, x)
             emax, emin = ksp.computeExtremeSingularValues()
             self._ritz_min = float(emin) if math.isfinite(emin) and emin > 0 else math.nan

@@ -9,7 +9,9 @@ from typing import Optional
 from ...errors import InputError
 from ...validation import require, require_bool, require_choice, require_integer, require_number
 
-_MASS = ("gershgorin", "block", "cfl", "multigrid")
+_MASS = ("gershgorin", "block", "cfl", "multigrid", "two-grid")
+# the masses whose M⁻¹ is a multigrid cycle of the tangent (multigrid_mass.py, two_grid_mass.py)
+CYCLE_MASSES = ("multigrid", "two-grid")
 _DAMPING = ("rayleigh", "kinetic", "spectral")
 _MASS_SCALE = ("bound", "lanczos")
 # stiffness_damping's value when the scene gives none: for the V-cycle mass, whose close modes
@@ -36,7 +38,9 @@ class DynamicRelaxationOptions:
     max_iterations     iteration limit (one residual evaluation per iteration), ≥ 1.
     mass               "gershgorin" (from the tangent) | "block" (block-diagonal, from the
                        tangent and the caller's blocks) | "cfl" (caller's lumped mass) |
-                       "multigrid" (M⁻¹ a GAMG V-cycle of the tangent: multigrid_mass.py).
+                       "multigrid" (M⁻¹ a GAMG V-cycle of the tangent: multigrid_mass.py) |
+                       "two-grid" (M⁻¹ a two-grid cycle holding no assembled fine tangent:
+                       two_grid_mass.py; the caller gives the coarse level).
     damping            "rayleigh" (c = 2ω₀, ω₀ from the Rayleigh quotient of the last step) |
                        "kinetic" (velocity reset at kinetic-energy peaks) | "spectral"
                        (c = 2ω₀, ω₀² the lowest Ritz value of the mass's Lanczos estimate:
@@ -52,7 +56,7 @@ class DynamicRelaxationOptions:
                        hard and the slow modes hardly at all. The scheme is then stable for
                        λΔt² ≤ 4/(1 + 2β), and every mass is made (1 + 2β) heavier to keep
                        safety's margin (`stability_factor`). None (the default): automatic
-                       for mass = "multigrid" (0 until a solve shows the slow modes
+                       for mass = "multigrid" or "two-grid" (0 until a solve shows the slow modes
                        over-damped, then 0.25: solver.py), 0 otherwise; with mass = "cfl"
                        only 0.
     refresh_growth     "on-growth" rule (b): residual growth factor since the last mass
@@ -69,7 +73,7 @@ class DynamicRelaxationOptions:
                        mass (λ_maxΔt² ≤ 4/safety by a norm bound) or scale it down by one
                        factor c ≤ 1 so that the Lanczos estimate of λ_max(M⁻¹K) sits at the
                        same 4/(safety Δt²) — see the module docstring. For "multigrid" the
-                       bound is the V-cycle's λ_max ≤ 1, "lanczos" estimates it by CG.
+                       bound is the V-cycle's λ_max ≤ 1, "lanczos" estimates it by CG (so for "two-grid").
     lanczos_steps      Lanczos steps of that estimate (one tangent product each), ≥ 2.
     mass_per_solve     true: compute the mass afresh at the start of every solve (the load
                        changed the stiffness); false: start a solve with the previous solve's
@@ -136,14 +140,14 @@ class DynamicRelaxationOptions:
     @property
     def stiffness_damping_auto(self) -> bool:
         """None with the V-cycle mass: β is switched on by the solver where it pays."""
-        return self.stiffness_damping is None and self.mass == "multigrid"
+        return self.stiffness_damping is None and self.mass in CYCLE_MASSES
 
     @property
     def stiffness_damping_ratio(self) -> float:
         """β where stiffness damping is on: the option, or its default for the mass."""
         if self.stiffness_damping is not None:
             return float(self.stiffness_damping)
-        return STIFFNESS_DAMPING_MULTIGRID if self.mass == "multigrid" else 0.0
+        return STIFFNESS_DAMPING_MULTIGRID if self.mass in CYCLE_MASSES else 0.0
 
     @property
     def stability_factor(self) -> float:

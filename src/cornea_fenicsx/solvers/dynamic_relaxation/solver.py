@@ -20,7 +20,7 @@ The solver is generic: it knows only two callbacks,
 
 Fictitious mass
 ---------------
-``options.mass`` ("gershgorin" | "block" | "cfl" | "multigrid") and ``options.mass_scale``
+``options.mass`` ("gershgorin" | "block" | "cfl" | "multigrid" | "two-grid") and ``options.mass_scale``
 ("bound" | "lanczos") choose M; the rules, and why each keeps the scheme stable, are in
 `mass.py` (:class:`FictitiousMass`, which owns M and M⁻¹) and, for the preconditioner as the
 mass, `multigrid_mass.py` (:class:`MultigridMass`: M⁻¹ is a V-cycle, M itself is never formed).
@@ -103,6 +103,7 @@ from ...errors import InputError
 from .exits import exit_reason
 from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
 from .multigrid_mass import MultigridMass
+from .two_grid_mass import TwoGridMass
 from .options import DynamicRelaxationOptions
 from .state import DRResult, SolveState
 from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
@@ -135,6 +136,7 @@ class DynamicRelaxation:
     near_nullspace   for mass="multigrid": the rigid-body modes (a PETSc NullSpace) for GAMG.
     region_dofs      for mass="multigrid": the global indices of this rank's dofs of a soft
                      region the V-cycle solves exactly (`damaged_region_solve`), or None.
+    two_grid         for mass="two-grid": the coarse level (`two_grid_mass.TwoGridLevels`).
     """
 
     def __init__(self, residual: ResidualFn, tangent: Optional[TangentFn],
@@ -144,13 +146,17 @@ class DynamicRelaxation:
                  tangent_matrix: Optional[PETSc.Mat] = None,
                  mass_blocks: Optional[np.ndarray] = None,
                  near_nullspace: Optional[PETSc.NullSpace] = None,
-                 region_dofs: Optional[np.ndarray] = None):
+                 region_dofs: Optional[np.ndarray] = None, two_grid=None):
         if not isinstance(options, DynamicRelaxationOptions):
             raise InputError("options", "a DynamicRelaxationOptions")
         if options.mass == "multigrid":
             if tangent is None or tangent_matrix is None:
                 raise InputError("tangent", 'mass="multigrid" needs tangent and tangent_matrix')
             self._mass = MultigridMass(options, tangent, tangent_matrix, near_nullspace, region_dofs)
+        elif options.mass == "two-grid":
+            if two_grid is None:
+                raise InputError("two_grid", 'mass="two-grid" needs its coarse level (TwoGridLevels)')
+            self._mass = TwoGridMass(options, two_grid)
         else:
             self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm

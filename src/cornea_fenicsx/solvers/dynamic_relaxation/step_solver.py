@@ -31,11 +31,13 @@ class RelaxationStepSolver:
     easy_iterations = None
 
     def __init__(self, model, options: DynamicRelaxationOptions = DynamicRelaxationOptions(),
-                 monitor=None, predictor: bool = True):
-        self.model, self.options = model, options
+                 monitor=None, predictor: bool = True, two_grid=None):
+        """two_grid: for mass = "two-grid", its coarse level (`two_grid_mass.TwoGridLevels`,
+        with a `close()`; closed with this solver). No fine tangent is assembled then."""
+        self.model, self.options, self._two_grid = model, options, two_grid
         self.predictor = LinearPredictor(model, predictor)
         self._cfl = cfl_mass_vector(model, options.time_step, options.cfl_rule) if options.mass == "cfl" else None
-        self._tangent = model.create_matrix() if options.mass != "cfl" else None
+        self._tangent = model.create_matrix() if options.mass not in ("cfl", "two-grid") else None
         self._nullspace, self._nullspace_storage = (
             model.rigid_body_modes() if options.mass == "multigrid" else (None, None))
         self.dr = DynamicRelaxation(
@@ -43,7 +45,8 @@ class RelaxationStepSolver:
             comm=model.comm, cfl_mass=self._cfl, monitor=monitor, tangent_matrix=self._tangent,
             mass_blocks=model.column_blocks() if options.mass == "block" else None,
             near_nullspace=self._nullspace,
-            region_dofs=model.damaged_dofs() if options.mass == "multigrid" else None)
+            region_dofs=model.damaged_dofs() if options.mass == "multigrid" else None,
+            two_grid=two_grid)
         self.x = model.create_vector()
         self.entry = model.create_vector()
 
@@ -73,6 +76,9 @@ class RelaxationStepSolver:
     def close(self) -> None:
         self.predictor.close()
         self.dr.close()
+        if self._two_grid is not None:
+            self._two_grid.close()
+            self._two_grid = None
         for obj in (self._cfl, self._tangent, self.x, self.entry, self._nullspace):
             if obj is not None:
                 obj.destroy()
