@@ -14,7 +14,7 @@ tangent.
   v-cycle        the DR's mass today (multigrid_mass.V_CYCLE_OPTIONS): the reference
   column-block   the column blocks alone (mass = "block" without its scale)
   additive       ω D⁻¹ + P V_c Pᵀ: no fine product at all (D the column blocks, ω = 1)
-  cheb2, cheb3   symmetric two-grid: Chebyshev(2 or 3) smoothing with the column blocks
+  cheb1..cheb3   symmetric two-grid: Chebyshev(1, 2 or 3) smoothing with the column blocks
                  (fine products: the action), coarse V_c, the GAMG V-cycle of K_c
   cheb2-lu       the same with K_c solved exactly (shows what the V-cycle of K_c hides:
                  the re-discretised coarse tangent is softer than the Galerkin P^T K P)
@@ -51,7 +51,8 @@ OUT = ROOT / "benchmarks" / "out"
 SCENE = ROOT / "demos" / "healthy-inflation.toml"
 FIELDS = ["size", "dofs", "coarse_dofs", "mass", "lambda_min", "lambda_max", "kappa",
           "optimal_dr_iterations", "products", "apply_ms", "mass_MB"]
-MASSES = ("v-cycle", "column-block", "additive", "cheb2", "cheb3", "cheb2-lu", "cheb2-galerkin")
+MASSES = ("v-cycle", "column-block", "additive", "cheb1", "cheb2", "cheb3", "cheb2-lu", "cheb2-galerkin")
+STEPS_OF = {"cheb1": 1, "cheb3": 3}  # Chebyshev steps of the fine smoother (else 2)
 SAFETY = 1.1  # DynamicRelaxationOptions' default
 STEPS = 150
 
@@ -332,7 +333,7 @@ def _two_grid(ksp, prefix: str, mass: str, K, Kc, P, blocks: ColumnBlocks) -> No
         smoother.setTolerances(max_it=1)
     else:
         smoother.setType("chebyshev")
-        smoother.setTolerances(max_it=3 if mass == "cheb3" else 2)
+        smoother.setTolerances(max_it=STEPS_OF.get(mass, 2))
         with petsc_options.scoped(smoother.getOptionsPrefix(), {"ksp_chebyshev_esteig": "0,0.1,0,1.1"}):
             smoother.setFromOptions()
     smoother.setNormType(PETSc.KSP.NormType.NONE)

@@ -11,10 +11,7 @@ import cornea_fenicsx  # noqa: F401  (bootstrap before petsc4py)
 
 from cornea_fenicsx.errors import InputError
 from cornea_fenicsx.fem.grid_transfer import TwoGridLevels, coarse_mesh
-from cornea_fenicsx.fem.mesh import create
 from cornea_fenicsx.fem.model import CorneaModel
-from cornea_fenicsx.geometry.biconic import CorneaGeometry
-from cornea_fenicsx.geometry.grid import MeshParameters
 from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from cornea_fenicsx.solvers.dynamic_relaxation.solver import DynamicRelaxation
 from cornea_fenicsx.solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
@@ -22,14 +19,6 @@ from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
 
 LEVELS = [3.0, 6.0, 9.0]
-_MESH = {}
-
-
-def _model():
-    comm = MPI.COMM_WORLD
-    if comm.size not in _MESH:
-        _MESH[comm.size] = create(CorneaGeometry(), MeshParameters(16, 3, "quarter"), comm)
-    return CorneaModel(_MESH[comm.size])
 
 
 def _ramp(model, solver):
@@ -41,14 +30,19 @@ def _ramp(model, solver):
 
 
 @pytest.fixture(scope="module")
-def newton_apex():
-    model = _model()
+def quarter(small_mesh):
+    return small_mesh(16, 3, "quarter")
+
+
+@pytest.fixture(scope="module")
+def newton_apex(quarter):
+    model = CorneaModel(quarter)
     return _ramp(model, NewtonSolver(model))[0]
 
 
 @pytest.fixture(scope="module")
-def two_grid_run():
-    model = _model()
+def two_grid_run(quarter):
+    model = CorneaModel(quarter)
     options = DynamicRelaxationOptions(mass="two-grid", rtol=1e-10)
     solver = RelaxationStepSolver(model, options,
                                   two_grid=TwoGridLevels(model, CorneaModel(coarse_mesh(model.cmesh))))

@@ -148,6 +148,8 @@ class TwoGridLevels:
 
     def __init__(self, fine, coarse):
         self.coarse = coarse
+        if coarse.trusses is not None:  # memory first, as on large meshes (truss_assembly.py)
+            coarse.trusses.insert_directly = True
         self.transfer = GridTransfer(fine, coarse)
         self.P = self.transfer.P
         self.fine = fine.matrix_free_tangent()

@@ -91,9 +91,10 @@ class MatrixFreeTangent:
             A.assemble()
             if model.trusses is not None:
                 model.trusses.add_tangent(A, model.u.x.array, model.bc_dofs, insert=True)
-            return index, _dense_blocks(A, index)
+            ai, _, av = A.getValuesCSR()
         finally:
-            A.destroy()
+            A.destroy()  # before the blocks are filled: its copy is all they need
+        return index, _dense_blocks(ai, av, index)
 
 
 def _local_column_blocks(block_ids: np.ndarray, bs: int) -> np.ndarray:
@@ -110,18 +111,21 @@ def _local_column_blocks(block_ids: np.ndarray, bs: int) -> np.ndarray:
 
 def _block_pattern_matrix(V, index: np.ndarray) -> PETSc.Mat:
     """An AIJ matrix on V's layout whose rows hold only their column block's entries, with
-    dolfinx's local-to-global map, dropping any other entry set into it."""
+    dolfinx's local-to-global map, dropping any other entry set into it. (Built in PETSc's
+    integers and without a values array: its temporaries are ~1.5x the pattern.)"""
     imap, bs = V.dofmap.index_map, V.dofmap.index_map_bs
     n, start = bs * imap.size_local, bs * imap.local_range[0]
     valid = index >= 0
     counts = valid.sum(axis=1)
-    members = np.sort(np.where(valid, index, np.iinfo(np.int64).max), axis=1)  # valid ones first
     block_of = np.empty(n, dtype=np.int64)
     block_of[index[valid]] = np.nonzero(valid)[0]
-    ai = np.concatenate([[0], np.cumsum(counts[block_of])]).astype(PETSc.IntType)
-    aj = members[block_of][np.arange(index.shape[1]) < counts[block_of][:, None]] + start
-    A = PETSc.Mat().createAIJ(((n, PETSc.DETERMINE), (n, PETSc.DETERMINE)), bsize=bs,
-                              csr=(ai, aj.astype(PETSc.IntType), np.zeros(len(aj))), comm=V.mesh.comm)
+    ai = np.zeros(n + 1, dtype=PETSc.IntType)
+    np.cumsum(counts[block_of], out=ai[1:])
+    # a block's members ascend (`_local_column_blocks`), so each row's columns are sorted
+    members = np.where(valid, index + start, 0).astype(PETSc.IntType)
+    aj = members[block_of][valid[block_of]]
+    A = PETSc.Mat().createAIJ(((n, PETSc.DETERMINE), (n, PETSc.DETERMINE)), bsize=bs, csr=(ai, aj),
+                              comm=V.mesh.comm)
     blocks = imap.local_to_global(np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32))
     lgmap = PETSc.LGMap().create(blocks.astype(PETSc.IntType), bsize=bs, comm=V.mesh.comm)
     A.setLGMap(lgmap, lgmap)
@@ -130,20 +134,26 @@ def _block_pattern_matrix(V, index: np.ndarray) -> PETSc.Mat:
     return A
 
 
-def _dense_blocks(A: PETSc.Mat, index: np.ndarray) -> np.ndarray:
-    """A's entries among each block's dofs as dense (b, m, m) blocks, 1 on padded diagonals."""
-    ai, aj, av = A.getValuesCSR()
-    start = A.getOwnershipRange()[0]
+ROWS_AT_ONCE = 1 << 16  # rows of the block matrix read into the dense blocks at once
+
+
+def _dense_blocks(ai: np.ndarray, av: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """The block matrix's local rows (CSR row offsets ai, values av; `_block_pattern_matrix`)
+    as dense (b, m, m) blocks, 1 on padded diagonals. Row r of block b at slot k holds
+    A[r, index[b, :c]] (its c valid members, ascending) in CSR order: it is dense[b, k, :c].
+    Read ROWS_AT_ONCE rows at a time."""
     b, m = index.shape
-    block = np.empty(A.getLocalSize()[0], dtype=np.int64)
-    slot = np.empty_like(block)
     valid = index >= 0
-    block[index[valid]] = np.nonzero(valid)[0]
-    slot[index[valid]] = np.nonzero(valid)[1]
-    rows = np.repeat(np.arange(len(block)), np.diff(ai))
-    cols = aj.astype(np.int64) - start
+    block = np.empty(len(ai) - 1, dtype=np.int64)
+    slot = np.empty_like(block)
+    block[index[valid]], slot[index[valid]] = np.nonzero(valid)
     dense = np.zeros((b, m, m))
-    dense[block[rows], slot[rows], slot[cols]] = av
+    for r0 in range(0, len(block), ROWS_AT_ONCE):
+        r1 = min(r0 + ROWS_AT_ONCE, len(block))
+        lengths = np.diff(ai[r0:r1 + 1])
+        rows = np.repeat(np.arange(r0, r1), lengths)
+        within = np.arange(ai[r0], ai[r1]) - np.repeat(ai[r0:r1], lengths)  # the column's slot
+        dense[block[rows], slot[rows], within] = av[ai[r0]:ai[r1]]
     pad_b, pad_s = np.nonzero(~valid)
     dense[pad_b, pad_s, pad_s] = 1.0
     return dense

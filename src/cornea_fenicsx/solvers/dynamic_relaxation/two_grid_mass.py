@@ -123,6 +123,7 @@ class TwoGridMass(MultigridMass):
         self.slowdown = 1.0
         fine = self.levels.fine
         fine.set_state(u)
+        self._blocks.inverse = None  # (the old blocks' memory free for the new ones)
         self._blocks.set(*fine.column_blocks())
         self.levels.coarse_state(u, self._x_coarse)
         self.levels.coarse.jacobian(self._x_coarse, self.K)
