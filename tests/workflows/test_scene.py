@@ -33,6 +33,8 @@ INVALID = [
     # the two-grid mass's coarse grid N_M / 2 = 13 cannot be a quarter model
     ('[mesh]\nn_meridian = 26\n[solver]\nmethod = "dynamic-relaxation"\n[solver.dynamic_relaxation]\n'
      'mass = "two-grid"\n', "mesh.n_meridian"),
+    ('[model]\nkind = "ecm-only"\nelement = "q2"\n[solver]\nmethod = "dynamic-relaxation"\n'
+     '[solver.dynamic_relaxation]\nmass = "two-grid"\n', "solver.dynamic_relaxation.mass"),
     ('[output]\nfields = "yes"\n', "output.fields"),
     ("[mesh\nn_layers = 3\n", "not valid TOML"),
     ("[geometry]\ndiameter_mm = 1" + "0" * 400 + "\n", "geometry.diameter_mm"),  # beyond the float range

@@ -50,7 +50,7 @@ class GridTransfer:
     on nested grids (module docstring). Owns P and the injection's scatter: `close()`."""
 
     def __init__(self, fine, coarse):
-        fp, cp = fine.cmesh.grid.params, coarse.cmesh.grid.params
+        fp, cp = fine.cmesh.grid.params, coarse.cmesh.grid.params  # (fine, coarse MeshParameters)
         if (fp.n_meridian != 2 * cp.n_meridian or fp.n_layers != cp.n_layers
                 or fp.symmetry != cp.symmetry):
             raise InputError("mesh", "the coarse grid must have n_meridian / 2, the same n_layers "
@@ -68,14 +68,7 @@ class GridTransfer:
         source = fine_block[(2 * c_ijs[:, 0]) + n_f * (2 * c_ijs[:, 1] + n_f * c_ijs[:, 2])]
         if np.any(source < 0):
             raise InputError("mesh", "the coarse grid's nodes are not nodes of the fine grid")
-        x_f, x_c = fine.create_vector(), coarse.create_vector()
-        try:
-            from_is = PETSc.IS().createGeneral((3 * source[:, None] + np.arange(3)).ravel().astype(PETSc.IntType), comm=comm)
-            to_is = PETSc.IS().createGeneral((3 * c_blocks[:, None] + np.arange(3)).ravel().astype(PETSc.IntType), comm=comm)
-            self._inject = PETSc.Scatter().create(x_f, from_is, x_c, to_is)
-        finally:
-            for obj in (x_f, x_c, from_is, to_is):
-                obj.destroy()
+        self._inject = _injection(fine, coarse, source, c_blocks)
 
     @staticmethod
     def _prolongation(comm, f_ijs, f_fixed, coarse_block, coarse_fixed, n_c: int, n_local_cols: int) -> PETSc.Mat:
@@ -115,6 +108,21 @@ class GridTransfer:
 
     def close(self) -> None:
         for obj in (self.P, self._inject):
+            obj.destroy()
+
+
+def _injection(fine, coarse, source: np.ndarray, targets: np.ndarray) -> PETSc.Scatter:
+    """The scatter from the fine dofs of the blocks `source` (global) to the coarse dofs of
+    the owned blocks `targets` (global), component by component."""
+    def dofs(blocks):
+        return PETSc.IS().createGeneral((3 * blocks[:, None] + np.arange(3)).ravel().astype(PETSc.IntType),
+                                        comm=fine.comm)
+
+    x_f, x_c, from_is, to_is = fine.create_vector(), coarse.create_vector(), dofs(source), dofs(targets)
+    try:
+        return PETSc.Scatter().create(x_f, from_is, x_c, to_is)
+    finally:
+        for obj in (x_f, x_c, from_is, to_is):
             obj.destroy()
 
 

@@ -33,7 +33,8 @@ class MatrixFreeTangent:
     set_state(x)     x_m = x (the state the action and the blocks are of)
     mult(w, y)       y = K(x_m) w
     column_blocks()  (index, blocks): index (b, m) of local owned dofs, -1 padding; blocks
-                     (b, m, m) the entries of K(x_m) among them (1 on padded diagonals)
+                     (b, m, m) the entries of K(x_m) among them (1 on padded diagonals).
+                     It sets the model's displacement to x_m (the Jacobian form reads it).
     Collective. The action's form is compiled at construction (JIT-cached like the others).
     `close()` destroys its work vector."""
 
@@ -53,8 +54,7 @@ class MatrixFreeTangent:
         self.index = _local_column_blocks(model.column_blocks(), bs)
 
     def set_state(self, x: PETSc.Vec) -> None:
-        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-        x.copy(self.state.x.petsc_vec)
+        x.copy(self.state.x.petsc_vec)  # (the owned values; the ghosts next)
         self.state.x.scatter_forward()
 
     def mult(self, w: PETSc.Vec, y: PETSc.Vec) -> None:

@@ -111,9 +111,13 @@ class OutputParameters:
             require_bool(getattr(self, name), name)
 
 
-def _check_two_grid(mesh: MeshParameters) -> None:
+def _check_two_grid(mesh: MeshParameters, element: str) -> None:
     """DR's two-grid mass solves its coarse level on the grid of N_M / 2 with the same symmetry,
-    which must itself be a valid grid of that part."""
+    which must itself be a valid grid of that part, and transfers between the grids' nodes."""
+    if element == "q2":
+        raise InputError("solver.dynamic_relaxation.mass", '"two-grid" transfers between the grids\' '
+                         "nodes: it needs a trilinear element (model.element 'q1' or 'q1-sri'); use "
+                         '"multigrid" with q2')
     n = mesh.n_meridian
     if n % 2 or n < 8 or (mesh.symmetry != "full" and (n // 2) % 2):
         need = "a multiple of 4" if mesh.symmetry != "full" else "even"
@@ -149,7 +153,7 @@ class Scene:
             raise InputError("damage.progression_steps", "a damage progression is stepped by Newton or "
                              "dynamic relaxation; use solver.method 'newton' or 'dynamic-relaxation'")
         if self.solver.method == "dynamic-relaxation" and self.solver.dynamic_relaxation.mass == "two-grid":
-            _check_two_grid(self.resolved_mesh)
+            _check_two_grid(self.resolved_mesh, self.model.element)
         if self.solver.newton.linear_solver == "ldlt" and self.loading.limbus not in SYMMETRIC_TANGENT_LIMBUS:
             raise InputError("solver.newton.linear_solver", f"'ldlt' needs a symmetric tangent (limbus "
                              f"{' or '.join(SYMMETRIC_TANGENT_LIMBUS)}); use 'direct' or 'lu'")

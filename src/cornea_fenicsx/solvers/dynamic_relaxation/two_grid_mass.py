@@ -129,7 +129,10 @@ class TwoGridMass(MultigridMass):
         self.levels.coarse.jacobian(self._x_coarse, self.K)
         self.K.setNearNullSpace(self._coarse_nullspace)
         ksp = self._ksp if self._ksp is not None else self._create_cycle(u)
-        self._shell.assemble()  # a new state of the operator: Chebyshev estimates its interval again
+        # a new state of the operator (a shell's assembly does not mark one): the PC is set up
+        # again, Chebyshev estimates its interval again and GAMG rebuilds the coarse V-cycle
+        self._shell.stateIncrease()
+        ksp.setOperators(self._shell)
         with petsc_options.scoped(ksp.getPC().getMGCoarseSolve().getOptionsPrefix(), COARSE_OPTIONS):
             ksp.setUp()  # GAMG reads its level options here
         self._set_scale(r)
