@@ -15,6 +15,7 @@ from cornea_fenicsx.fem.model import CorneaModel
 from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from cornea_fenicsx.solvers.dynamic_relaxation.solver import DynamicRelaxation
 from cornea_fenicsx.solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
+from cornea_fenicsx.solvers.dynamic_relaxation.two_grid_mass import TwoGridMass
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
 
@@ -73,3 +74,33 @@ def test_the_cycle_preconditions(two_grid_run):
 def test_the_coarse_level_is_required():
     with pytest.raises(InputError, match="two_grid"):
         DynamicRelaxation(lambda u, r: None, None, DynamicRelaxationOptions(mass="two-grid"), MPI.COMM_WORLD)
+
+
+def test_every_mass_sets_the_cycle_up_again(quarter):
+    """A new mass (a new state) re-estimates the Chebyshev interval on the new tangent (fine
+    products during the set-up) and rebuilds the coarse tangent at the injected state: the
+    first version kept the first mass's interval for the whole run."""
+    model = CorneaModel(quarter)
+    levels = TwoGridLevels(model, CorneaModel(coarse_mesh(model.cmesh)))
+    products = []
+    mult = levels.fine.mult
+    levels.fine.mult = lambda w, y: (products.append(1), mult(w, y))
+    mass = TwoGridMass(DynamicRelaxationOptions(mass="two-grid"), levels)
+    u, r = model.create_vector(), model.create_vector()
+    coarse_norms, counts = [], []
+    try:
+        for iop in (5.0, 20.0):
+            model.set_iop_mmHg(iop)
+            model.residual(u, r)
+            products.clear()
+            mass.assemble(u, r)
+            counts.append(len(products))
+            coarse_norms.append(mass.K.norm())
+    finally:
+        mass.close()
+        levels.close()
+        for v in (u, r):
+            v.destroy()
+        model.close()
+    assert all(c >= 5 for c in counts), counts
+    assert coarse_norms[0] != coarse_norms[1]  # the follower IOP's share of the coarse tangent
