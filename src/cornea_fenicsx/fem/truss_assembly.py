@@ -17,7 +17,8 @@ The 6x6 blocks are evaluated TANGENT_CHUNK trusses at a time, one law per chunk:
 of all trusses at once (the blocks and the kernel's temporaries, ~400 B a truss) was the peak
 of every large run, ~0.45 GiB above the assembled state at 255k dofs. The forces likewise,
 RESIDUAL_CHUNK at a time (their temporaries ~130 B a truss), and only each end's flat dofs are
-kept (the (t, 6) dof table and the two ends' concatenation, 96 B a truss, are not).
+kept (the (t, 6) dof table and the two ends' concatenation, 96 B a truss, are not; nor the
+blocks' Dirichlet mask and local dofs, 60 B a truss, made per chunk instead).
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ class TrussAssembler:
         self.collagen = trusswork.kind[sel] == COLLAGEN
         self.laws = laws
         self.V = V
-        self._coo = self._keep = None
+        self._coo = self._is_bc = None
         self.insert_directly = len(self.L) > DIRECT_INSERTION_ABOVE
         self._setup_fast_residual(V.dofmap.index_map_bs)
 
@@ -169,23 +170,19 @@ class TrussAssembler:
         return total
 
     # -- tangent -----------------------------------------------------------------------------
-    def _set_keep(self, bc_dofs_local: np.ndarray) -> None:
-        """Which of the COO-ordered 6x6 entries lie outside Dirichlet rows and columns, and each
-        truss's six local dofs (the rows and columns of its block)."""
+    def _set_dirichlet(self, bc_dofs_local: np.ndarray) -> None:
+        """Which local dofs are Dirichlet dofs (their rows and columns of a block stay zero)."""
         imap = self.V.dofmap.index_map
         bs = self.V.dofmap.index_map_bs
-        is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
-        is_bc[bc_dofs_local] = True
-        # (t, 6) flat dofs in the tangent's order, which is the residual's
-        flat = np.concatenate([self._flat_a.reshape(-1, 3), self._flat_b.reshape(-1, 3)], axis=1)
-        fb = is_bc[flat]                                                  # (t, 6)
-        self._keep = ~(fb[:, :, None] | fb[:, None, :]).reshape(-1, 36)
-        self._local_rows = flat.astype(PETSc.IntType)  # (t, 6): one 6x6 block a truss
+        self._is_bc = np.zeros(bs * (imap.size_local + imap.num_ghosts), dtype=bool)
+        self._is_bc[bc_dofs_local] = True
 
     def _tangent_chunks(self, u_local):
         """Yield (first, end, the 6x6 blocks of trusses first..end−1 as rows of 36, zero in
-        Dirichlet rows and columns) for chunks of at most TANGENT_CHUNK trusses of one law, in
-        the residual's order (collagen first; after `_set_keep`)."""
+        Dirichlet rows and columns, their (end − first, 6) local dofs) for chunks of at most
+        TANGENT_CHUNK trusses of one law, in the residual's order (collagen first; after
+        `_set_dirichlet`). The Dirichlet mask and the dofs are made per chunk: kept for all
+        trusses they were 60 B a truss."""
         nc, n = self._n_collagen, len(self.L)
         for law, first, end in ((self.laws.collagen, 0, nc), (self.laws.crosslink, nc, n)):
             for start in range(first, end, TANGENT_CHUNK):
@@ -196,9 +193,12 @@ class TrussAssembler:
                 with np.errstate(over="ignore", invalid="ignore"):
                     r = truss_response(d, self._L_sorted[start:stop], self._A_sorted[start:stop],
                                        law.stress, law.stiffness, want_tangent=True)
+                dofs = np.concatenate([self._flat_a[3 * start:3 * stop].reshape(-1, 3),
+                                       self._flat_b[3 * start:3 * stop].reshape(-1, 3)], axis=1)
+                fixed = self._is_bc[dofs]  # (chunk, 6)
                 blocks = r.K.reshape(stop - start, 36)
-                blocks *= self._keep[start:stop]
-                yield start, stop, blocks
+                blocks *= ~(fixed[:, :, None] | fixed[:, None, :]).reshape(-1, 36)
+                yield start, stop, blocks, dofs.astype(PETSc.IntType)
 
     def _setup_coo(self, J) -> None:
         imap = self.V.dofmap.index_map
@@ -217,11 +217,10 @@ class TrussAssembler:
         """J += truss tangent, skipping Dirichlet rows and columns. J must be assembled.
         insert: set the blocks into J one by one (as above DIRECT_INSERTION_ABOVE), e.g. into a
         matrix that keeps only some of them (matrix_free.py)."""
-        if self._keep is None:
-            self._set_keep(bc_dofs_local)
+        if self._is_bc is None:
+            self._set_dirichlet(bc_dofs_local)
         if self.insert_directly or insert:
-            for start, stop, blocks in self._tangent_chunks(u_local):
-                rows = self._local_rows[start:stop]
+            for _, _, blocks, rows in self._tangent_chunks(u_local):
                 J.setValuesLocalRCV(rows, rows, blocks, addv=PETSc.InsertMode.ADD_VALUES)
             J.assemble()
             return
@@ -240,7 +239,7 @@ class TrussAssembler:
         """The 6x6 tangents in COO order (truss by truss in the residual's order, row-major),
         zero in Dirichlet rows and columns (after the first `add_tangent`, which sets the mask)."""
         values = np.empty((len(self.L), 36))
-        for start, stop, blocks in self._tangent_chunks(u_local):
+        for start, stop, blocks, _ in self._tangent_chunks(u_local):
             values[start:stop] = blocks
         return values.reshape(-1)
 

@@ -40,10 +40,11 @@ from .options import DynamicRelaxationOptions
 
 # the coarse solve: one V-cycle of the coarse tangent, as the V-cycle mass's (preonly: one
 # application); the fine smoother: Chebyshev steps on the column blocks, their interval
-# estimated on [0.1, 1.1] of the top eigenvalue of D⁻¹K (GAMG's default smoothing interval)
+# [0.1, 1.1] of the top eigenvalue of D⁻¹K (GAMG's default smoothing interval), estimated by
+# CG (D⁻¹K is self-adjoint in D: fewer work vectors than the default GMRES keeps)
 COARSE_OPTIONS = {**V_CYCLE_OPTIONS, "ksp_type": "preonly"}
 SMOOTHING_STEPS = 2
-SMOOTHER_OPTIONS = {"ksp_chebyshev_esteig": "0,0.1,0,1.1"}
+SMOOTHER_OPTIONS = {"ksp_chebyshev_esteig": "0,0.1,0,1.1", "esteig_ksp_type": "cg"}
 
 
 class TangentOperator(Protocol):
