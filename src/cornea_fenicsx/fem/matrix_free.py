@@ -84,17 +84,16 @@ class MatrixFreeTangent:
     def column_blocks(self) -> tuple[np.ndarray, np.ndarray]:
         """The column blocks of K(x_m) (the class docstring)."""
         model, index = self.model, self.index
-        A = _block_pattern_matrix(model.V, index)
+        A, values = _block_pattern_matrix(model.V, index)
         try:
             model.set_state(self.state.x.petsc_vec)  # the compiled Jacobian reads model.u
             fp.assemble_matrix(A, model.forms.jacobian, bcs=model.bcs, diag=1.0)
             A.assemble()
             if model.trusses is not None:
                 model.trusses.add_tangent(A, model.u.x.array, model.bc_dofs, insert=True)
-            ai, _, av = A.getValuesCSR()
         finally:
-            A.destroy()  # before the blocks are filled: its copy is all they need
-        return index, _dense_blocks(ai, av, index)
+            A.destroy()  # the values stay: they are our array
+        return index, _dense_blocks(values, index)
 
 
 def _local_column_blocks(block_ids: np.ndarray, bs: int) -> np.ndarray:
@@ -109,51 +108,57 @@ def _local_column_blocks(block_ids: np.ndarray, bs: int) -> np.ndarray:
     return index
 
 
-def _block_pattern_matrix(V, index: np.ndarray) -> PETSc.Mat:
+def _block_pattern_matrix(V, index: np.ndarray) -> tuple[PETSc.Mat, np.ndarray]:
     """An AIJ matrix on V's layout whose rows hold only their column block's entries, with
-    dolfinx's local-to-global map, dropping any other entry set into it. (Built in PETSc's
-    integers and without a values array: its temporaries are ~1.5x the pattern.)"""
+    dolfinx's local-to-global map, dropping any other entry set into it; and its values array,
+    which PETSc fills in place (its CSR arrays are these numpy arrays: no copy to read back).
+    Every block is this rank's, so the matrix has no off-process columns."""
     imap, bs = V.dofmap.index_map, V.dofmap.index_map_bs
-    n, start = bs * imap.size_local, bs * imap.local_range[0]
+    n = bs * imap.size_local
     valid = index >= 0
     counts = valid.sum(axis=1)
     block_of = np.empty(n, dtype=np.int64)
     block_of[index[valid]] = np.nonzero(valid)[0]
     ai = np.zeros(n + 1, dtype=PETSc.IntType)
     np.cumsum(counts[block_of], out=ai[1:])
-    # a block's members ascend (`_local_column_blocks`), so each row's columns are sorted
-    members = np.where(valid, index + start, 0).astype(PETSc.IntType)
+    # a block's members ascend (`_local_column_blocks`), so each row's (local) columns are sorted
+    members = np.where(valid, index, 0).astype(PETSc.IntType)
     aj = members[block_of][valid[block_of]]
-    A = PETSc.Mat().createAIJ(((n, PETSc.DETERMINE), (n, PETSc.DETERMINE)), bsize=bs, csr=(ai, aj),
-                              comm=V.mesh.comm)
+    av = np.zeros(len(aj))
+    comm = V.mesh.comm
+    csr = (ai, aj, av) if comm.size == 1 else (
+        (ai, aj, av), (np.zeros(n + 1, dtype=PETSc.IntType), np.zeros(0, dtype=PETSc.IntType), np.zeros(0)))
+    A = PETSc.Mat().createAIJWithArrays(((n, PETSc.DETERMINE), (n, PETSc.DETERMINE)), csr, comm=comm)
+    A.setBlockSize(bs)  # (after: the constructor leaves 1) dolfinx inserts node blocks
     blocks = imap.local_to_global(np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32))
-    lgmap = PETSc.LGMap().create(blocks.astype(PETSc.IntType), bsize=bs, comm=V.mesh.comm)
+    lgmap = PETSc.LGMap().create(blocks.astype(PETSc.IntType), bsize=bs, comm=comm)
     A.setLGMap(lgmap, lgmap)
     lgmap.destroy()
     A.setOption(PETSc.Mat.Option.NEW_NONZERO_LOCATIONS, False)
-    return A
+    return A, av
 
 
 ROWS_AT_ONCE = 1 << 16  # rows of the block matrix read into the dense blocks at once
 
 
-def _dense_blocks(ai: np.ndarray, av: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """The block matrix's local rows (CSR row offsets ai, values av; `_block_pattern_matrix`)
-    as dense (b, m, m) blocks, 1 on padded diagonals. Row r of block b at slot k holds
-    A[r, index[b, :c]] (its c valid members, ascending) in CSR order: it is dense[b, k, :c].
-    Read ROWS_AT_ONCE rows at a time."""
+def _dense_blocks(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """The block matrix's values (`_block_pattern_matrix`: row by row, each row its block's
+    valid members in ascending order) as dense (b, m, m) blocks, 1 on padded diagonals: row
+    r of block b at slot k holds dense[b, k, :c], c the block's valid members. Read
+    ROWS_AT_ONCE rows at a time."""
     b, m = index.shape
     valid = index >= 0
-    block = np.empty(len(ai) - 1, dtype=np.int64)
+    block = np.empty(int(valid.sum()), dtype=np.int64)
     slot = np.empty_like(block)
     block[index[valid]], slot[index[valid]] = np.nonzero(valid)
+    lengths = valid.sum(axis=1)[block]
+    ai = np.concatenate([[0], np.cumsum(lengths)])
     dense = np.zeros((b, m, m))
     for r0 in range(0, len(block), ROWS_AT_ONCE):
         r1 = min(r0 + ROWS_AT_ONCE, len(block))
-        lengths = np.diff(ai[r0:r1 + 1])
-        rows = np.repeat(np.arange(r0, r1), lengths)
-        within = np.arange(ai[r0], ai[r1]) - np.repeat(ai[r0:r1], lengths)  # the column's slot
-        dense[block[rows], slot[rows], within] = av[ai[r0]:ai[r1]]
+        rows = np.repeat(np.arange(r0, r1), lengths[r0:r1])
+        within = np.arange(ai[r0], ai[r1]) - np.repeat(ai[r0:r1], lengths[r0:r1])  # the column's slot
+        dense[block[rows], slot[rows], within] = values[ai[r0]:ai[r1]]
     pad_b, pad_s = np.nonzero(~valid)
     dense[pad_b, pad_s, pad_s] = 1.0
     return dense
