@@ -45,6 +45,7 @@ from .options import DynamicRelaxationOptions
 COARSE_OPTIONS = {**V_CYCLE_OPTIONS, "ksp_type": "preonly"}
 SMOOTHING_STEPS = 2
 SMOOTHER_OPTIONS = {"ksp_chebyshev_esteig": "0,0.1,0,1.1", "esteig_ksp_type": "cg"}
+BLOCKS_AT_ONCE = 1 << 12  # column blocks inverted at once (~10 MB of temporaries at N_L = 5)
 
 
 class TangentOperator(Protocol):
@@ -81,7 +82,10 @@ class _ColumnBlocks:
         self.index = self.inverse = None
 
     def set(self, index: np.ndarray, blocks: np.ndarray) -> None:
-        self.index, self.inverse = index, np.linalg.inv(blocks)
+        """Invert the blocks in place, BLOCKS_AT_ONCE at a time (no second array of them)."""
+        for start in range(0, len(blocks), BLOCKS_AT_ONCE):
+            blocks[start:start + BLOCKS_AT_ONCE] = np.linalg.inv(blocks[start:start + BLOCKS_AT_ONCE])
+        self.index, self.inverse = index, blocks
 
     def apply(self, pc, x, y) -> None:
         n = x.getLocalSize()
