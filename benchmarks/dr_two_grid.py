@@ -20,9 +20,8 @@ tangent.
                  the re-discretised coarse tangent is softer than the Galerkin P^T K P)
   cheb2-galerkin the same with P^T K P solved exactly (the control; needs the fine K)
 
-P is bilinear in the grid indices (i, j) at equal s; rows of constrained fine dofs and
-columns of constrained coarse dofs are zero. K_c is the coarse model's tangent at the
-injected state u_c(i, j, s) = u(2i, 2j, s). The fine operator is a counting shell around the
+P and the injected state u_c(i, j, s) = u(2i, 2j, s) are the two-grid mass's own
+(`fem/grid_transfer.GridTransfer`); K_c is the coarse model's tangent at that state. The fine operator is a counting shell around the
 assembled K, so "products" is the number of tangent actions one application of B takes, the
 cost a matrix-free fine level would pay. "mass MB" is what the mass holds in matrices:
 GAMG's operators and interpolations (the fine tangent included for v-cycle), or the column
@@ -30,7 +29,7 @@ blocks' inverses, P and the coarse hierarchy.
 
     .venv/bin/python benchmarks/dr_two_grid.py [--sizes 40x3 80x3 120x5] [--iop 15]
 
-Serial only (P is built on one rank). Prints one line per mass and size; writes
+Serial only (the masses are built from the assembled tangent of one rank). Prints one line per mass and size; writes
 benchmarks/out/dr_two_grid.csv (atomically, merged with earlier sizes).
 """
 
@@ -63,50 +62,6 @@ def _scene(n_meridian: int, n_layers: int, iop: float):
     return load_scene(SCENE, ['solver.method="newton"', 'solver.newton.linear_solver="lu"',
                               f"mesh.n_meridian={n_meridian}", f"mesh.n_layers={n_layers}",
                               f"loading.iop_mmHg=[{iop}]"])
-
-
-def _grid_ijs(model) -> np.ndarray:
-    """(i, j, s) of every local block dof (serial: all of them)."""
-    return model.cmesh.grid.node_ijs[model.dofmap.node_of_dof[: model.V.dofmap.index_map.size_local]]
-
-
-def _flat(ijs: np.ndarray, n1: int) -> np.ndarray:
-    return ijs[:, 0] + n1 * (ijs[:, 1] + n1 * ijs[:, 2])
-
-
-def prolongation(fine, coarse, n_meridian: int, n_layers: int):
-    """P: coarse → fine, bilinear in (i, j) at equal s, per component; constrained rows (fine)
-    and columns (coarse) left out. Also the fine block dof of every coarse node."""
-    from petsc4py import PETSc
-
-    f_ijs, c_ijs = _grid_ijs(fine), _grid_ijs(coarse)
-    nf, nc, c1 = len(f_ijs), len(c_ijs), n_meridian // 2 + 1
-    fine_of = -np.ones((n_meridian + 1) ** 2 * (n_layers + 1), dtype=np.int64)
-    fine_of[_flat(f_ijs, n_meridian + 1)] = np.arange(nf)
-    injected = fine_of[_flat(c_ijs * [2, 2, 1], n_meridian + 1)]
-    coarse_of = -np.ones(c1 * c1 * (n_layers + 1), dtype=np.int64)
-    coarse_of[_flat(c_ijs, c1)] = np.arange(nc)
-    i, j, s = f_ijs.T
-    rows, cols, vals = [], [], []
-    for di in (0, 1):  # the (up to) four coarse neighbours of a fine node
-        for dj in (0, 1):
-            wi = np.where(i % 2 == 0, 1.0 - di, 0.5)
-            wj = np.where(j % 2 == 0, 1.0 - dj, 0.5)
-            node = coarse_of[_flat(np.stack([i // 2 + di * (i % 2), j // 2 + dj * (j % 2), s], axis=1), c1)]
-            keep = (wi * wj > 0) & (node >= 0)
-            for comp in range(3):
-                rows.append(3 * np.nonzero(keep)[0] + comp)
-                cols.append(3 * node[keep] + comp)
-                vals.append((wi * wj)[keep])
-    rows, cols, vals = (np.concatenate(a) for a in (rows, cols, vals))
-    keep = ~np.isin(rows, fine.bc_dofs) & ~np.isin(cols, coarse.bc_dofs)
-    rows, cols, vals = rows[keep], cols[keep], vals[keep]
-    order = np.lexsort((cols, rows))
-    ai = np.searchsorted(rows[order], np.arange(3 * nf + 1)).astype(PETSc.IntType)
-    P = PETSc.Mat().createAIJ((3 * nf, 3 * nc), csr=(ai, cols[order].astype(PETSc.IntType), vals[order]),
-                              comm=PETSc.COMM_SELF)
-    P.assemble()
-    return P, injected
 
 
 class ColumnBlocks:
@@ -188,6 +143,7 @@ def run_size(n: int, nl: int, iop: float) -> list[dict]:
     import cornea_fenicsx  # noqa: F401  (the MPI/PETSc bootstrap, before dolfinx)
     from mpi4py import MPI
 
+    from cornea_fenicsx.fem.grid_transfer import GridTransfer
     from cornea_fenicsx.workflows.factories import build_model, make_solver
 
     if MPI.COMM_WORLD.size > 1:
@@ -196,16 +152,17 @@ def run_size(n: int, nl: int, iop: float) -> list[dict]:
     fine = build_model(_scene(n, nl, iop), MPI.COMM_WORLD)
     coarse = build_model(_scene(n // 2, nl, iop), MPI.COMM_WORLD)
     newton = make_solver(_scene(n, nl, iop), fine)
-    held = []
+    held, transfer = [], None
     try:
         fine.set_iop_mmHg(iop)
         coarse.set_iop_mmHg(iop)
         if not newton.solve_step().converged:
             progress(f"dr_two_grid: {n}x{nl}: Newton did not converge at {iop} mmHg")
             return []
-        P, injected = prolongation(fine, coarse, n, nl)
+        transfer = GridTransfer(fine, coarse)  # the two-grid mass's own P and injection
+        P = transfer.P
         xc = coarse.create_vector()
-        xc.getArray()[:] = fine.state.getArray(readonly=True).reshape(-1, 3)[injected].ravel()
+        transfer.coarse_state(fine.state, xc)
         coarse.set_state(xc)
         K, Kc = fine.create_matrix(), coarse.create_matrix()
         fine.jacobian(fine.state, K)
@@ -213,7 +170,7 @@ def run_size(n: int, nl: int, iop: float) -> list[dict]:
         (ns, _s), (nsc, _sc) = fine.rigid_body_modes(), coarse.rigid_body_modes()
         K.setNearNullSpace(ns)
         Kc.setNearNullSpace(nsc)
-        held = [P, xc, K, Kc, ns, nsc]
+        held = [xc, K, Kc, ns, nsc]
         blocks = ColumnBlocks(K, fine.column_blocks())
         progress(f"dr_two_grid: {n}x{nl}: {K.getSize()[0]} dofs, coarse {Kc.getSize()[0]}, "
                  f"set up in {time.perf_counter() - t0:.1f} s")
@@ -223,6 +180,8 @@ def run_size(n: int, nl: int, iop: float) -> list[dict]:
         newton.close()
         for obj in held:
             obj.destroy()
+        if transfer is not None:
+            transfer.close()
         fine.close()
         coarse.close()
 
