@@ -182,3 +182,28 @@ def test_a_profiled_command_line_exits_normally_and_the_profile_is_written(tmp_p
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "valid" in res.stdout and profile.stat().st_size > 0
+
+
+@pytest.mark.parametrize("scene, sets", [
+    ("healthy-inflation.toml", ["loading.iop_mmHg=[5.0, 15.0]"]),
+    ("keratoconus.toml", ["loading.iop_mmHg=[5.0, 15.0]", "damage.progression_steps=1"]),
+])
+def test_the_plot_workers_compute_the_clinical_states_and_maps_of_a_run_in_line(tmp_path, scene, sets):
+    """The reference and final clinical states are computed by the plot worker (its partner
+    drawing beside it) and handed back: the summary's numbers and every figure are those of a
+    run that draws and computes all in line."""
+    runs = {}
+    for workers in ("0", "2"):
+        out = tmp_path / f"w{workers}"
+        args = [a for s in sets for a in ("--set", s)]
+        res = _cornea("run", str(ROOT / "demos" / scene), "-o", str(out), "--quiet", *args,
+                      env={"CORNEA_PLOT_WORKERS": workers})
+        assert res.returncode == 0, res.stderr
+        runs[workers] = out
+    inline, worker = (json.loads((runs[w] / "summary.json").read_text()) for w in ("0", "2"))
+    assert "error" not in inline["clinical"] and inline["clinical"] == worker["clinical"]
+    assert [s.get("clinical") for s in inline["steps"]] == [s.get("clinical") for s in worker["steps"]]
+    figures = sorted(p.name for p in runs["0"].glob("*.png"))
+    assert {"power_axial_reference.png", "pachymetry_final.png", "power_tangential_final.png"} <= set(figures)
+    for name in figures:
+        assert (runs["2"] / name).read_bytes() == (runs["0"] / name).read_bytes(), name

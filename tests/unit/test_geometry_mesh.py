@@ -5,7 +5,7 @@ import pytest
 
 from cornea_fenicsx.errors import InputError
 from cornea_fenicsx.geometry.biconic import CorneaGeometry
-from cornea_fenicsx.geometry.grid import MeshParameters, build_grid, corner_scaled_jacobians
+from cornea_fenicsx.geometry.grid import MeshParameters, build_grid, corner_scaled_jacobians, shape_factors
 from cornea_fenicsx.fem.mesh import mesh_report
 
 GEO = CorneaGeometry()
@@ -107,3 +107,18 @@ def test_grid_lines_follow_nt_si_at_centre_and_limbus_at_rim():
         radial = mid[rim] / np.linalg.norm(mid[rim], axis=1, keepdims=True)
         tangent_error = np.degrees(np.arcsin(np.clip(np.abs(np.sum(unit[rim] * radial, 1)), 0, 1)))
         assert rim.sum() == 2 * n and tangent_error.max() < 10.0
+
+
+def test_the_grid_quality_numbers_by_chunks_are_those_of_every_cell_at_once(monkeypatch):
+    from cornea_fenicsx.geometry import grid as grid_module
+    from cornea_fenicsx.geometry.grid import mean_shape_factor, min_scaled_jacobian
+
+    g = build_grid(CorneaGeometry(), MeshParameters(40, 3, "quarter"))
+    bent = g.nodes.copy()
+    bent[g.hexes[-1, 6]] = bent[g.hexes[-1, 0]]  # the last cell's corner folded: its Jacobian the least
+    monkeypatch.setattr(grid_module, "_QUALITY_CHUNK", 37)  # chunks that do not divide the cells
+    assert min_scaled_jacobian(bent, g.hexes) == corner_scaled_jacobians(bent, g.hexes).min() < 0.5
+    assert np.isclose(mean_shape_factor(g.nodes, g.hexes), shape_factors(g.nodes, g.hexes).mean(), rtol=1e-14)
+    bent[g.hexes[5, 2]] = np.nan
+    with np.errstate(invalid="ignore"):
+        assert np.isnan(min_scaled_jacobian(bent, g.hexes))  # a NaN cell is not hidden by the chunks

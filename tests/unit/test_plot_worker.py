@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from cornea_fenicsx.results.plot_worker import (WORKER_ENV, WORKERS_ENV, PlotFailure, Plotter,
@@ -159,3 +160,53 @@ def test_without_a_worker_process_the_figures_are_drawn_in_line(tmp_path, monkey
     assert plotter._worker is None
     _draw(plotter, tmp_path, 2)
     assert all((tmp_path / name).stat().st_size > 0 for name in NAMES)
+
+
+def _clinical_maps(plotter, outdir, grid, displacement):
+    """A run's clinical state and its maps: the power maps in the worker, pachymetry beside it."""
+    from cornea_fenicsx.results.plot_worker import RESULT
+
+    outdir.mkdir()
+    own = [("plot_clinical_maps", (outdir, "final", RESULT, ("axial", "tangential")), 2.0)]
+    beside = [("plot_clinical_maps", (outdir, "final", RESULT, ("pachymetry",)), 1.0)]
+    pending = plotter.compute("analysis.clinical:state_or_error", (grid, displacement), own, beside=beside)
+    value = pending.result()
+    plotter.close()
+    return value
+
+
+@pytest.mark.serial
+@pytest.mark.parametrize("partner", [False, True])
+def test_a_value_computed_in_the_worker_is_the_one_in_line_and_its_figures_match(tmp_path, partner):
+    from unit.test_plots import BULGE, GRID
+
+    inline = _clinical_maps(Plotter(worker=False), tmp_path / "inline", GRID, BULGE)
+    worker = _clinical_maps(Plotter(partner=partner), tmp_path / "worker", GRID, BULGE)
+    assert worker[0].as_dict() == inline[0].as_dict()  # Sim-K, Kmax, ... of the anterior surface
+    assert np.array_equal(worker[1].thickness_mm, inline[1].thickness_mm)
+    names = sorted(p.name for p in (tmp_path / "inline").iterdir())
+    assert names == ["pachymetry_final.png", "power_axial_final.png", "power_tangential_final.png"]
+    for name in names:
+        assert (tmp_path / "worker" / name).read_bytes() == (tmp_path / "inline" / name).read_bytes(), name
+
+
+@pytest.mark.serial
+def test_a_value_the_worker_cannot_compute_is_computed_in_line_with_its_error():
+    plotter = Plotter()
+    pending = plotter.compute("analysis.optics:keratometric_power_D", ("not a number",))
+    with pytest.raises(TypeError):  # numpy's own error, raised where the run asks for the value
+        pending.result()
+    plotter.close()
+    value = Plotter().compute("analysis.optics:keratometric_power_D", (np.array([0.1]),)).result()
+    assert np.allclose(value, [33.75])  # 337.5 D mm × 0.1 / mm
+
+
+@pytest.mark.serial
+def test_a_value_from_a_dead_worker_is_computed_in_line():
+    plotter = Plotter()
+    plotter._worker.process.kill()
+    plotter._worker.process.wait()
+    pending = plotter.compute("analysis.optics:keratometric_power_D", (np.array([0.2]),))
+    assert np.allclose(pending.result(), [67.5])
+    with pytest.raises(PlotFailure):
+        plotter.close()

@@ -30,6 +30,15 @@ def anterior_state(grid, displacement, symmetry, highest_order: int = 10):
     return surface, pachymetry.thickness_map(grid, positions)
 
 
+def state_or_error(grid, displacement):
+    """`anterior_state` of the grid at `displacement` (None: the reference), or the error of a
+    mesh too coarse to fit, as a string (the run then reports it instead of the numbers)."""
+    try:
+        return anterior_state(grid, displacement, grid.params.symmetry)
+    except (ValueError, np.linalg.LinAlgError) as err:
+        return f"{type(err).__name__}: {err}"
+
+
 def clinical_states(grid, displacement) -> dict:
     """{'reference': (optics, thickness map), 'final': (...)}: the anterior surface analysed and
     the pachymetry, before loading and at `displacement`."""

@@ -152,7 +152,14 @@ def _centre(surface, centre) -> tuple[float, float]:
 
 def curvature_per_mm(surface: FittedSurface, x, y, kind: str = "axial", centre="apex"):
     """Axial or tangential curvature (1/mm) of the meridional profile at (x, y)."""
-    _validate_kind(kind)
+    return curvatures_per_mm(surface, x, y, (kind,), centre)[kind]
+
+
+def curvatures_per_mm(surface: FittedSurface, x, y, kinds=POWER_KINDS, centre="apex") -> dict:
+    """{kind: curvature_per_mm} for each of `kinds`, from one evaluation of the surface's
+    derivatives (most of a map's cost)."""
+    for kind in kinds:
+        _validate_kind(kind)
     x0, y0 = _centre(surface, centre)
     x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
     dx, dy = x - x0, y - y0
@@ -162,11 +169,15 @@ def curvature_per_mm(surface: FittedSurface, x, y, kind: str = "axial", centre="
     c, s = np.where(apex, 1.0, dx / rr), np.where(apex, 0.0, dy / rr)
     (zx, zy), (zxx, zxy, zyy) = surface.gradient_and_hessian(x, y)
     g1 = zx * c + zy * s
-    if kind == "axial":
-        kappa = -g1 / (rr * np.sqrt(1.0 + g1**2))
-    else:
-        kappa = -(zxx * c**2 + 2 * zxy * c * s + zyy * s**2) / (1.0 + g1**2) ** 1.5
-    return np.where(apex, -0.5 * (zxx + zyy), kappa)
+    at_apex = -0.5 * (zxx + zyy)
+    out = {}
+    for kind in kinds:
+        if kind == "axial":
+            kappa = -g1 / (rr * np.sqrt(1.0 + g1**2))
+        else:
+            kappa = -(zxx * c**2 + 2 * zxy * c * s + zyy * s**2) / (1.0 + g1**2) ** 1.5
+        out[kind] = np.where(apex, at_apex, kappa)
+    return out
 
 
 def power_D(surface: FittedSurface, x, y, kind: str = "axial", centre="apex"):
@@ -197,7 +208,15 @@ def power_map(surface: FittedSurface, kind: str = "axial", diameter_mm: float | 
               n_samples: int = 161, centre="apex") -> PowerMap:
     """Power on an n × n square grid over the data disk, or the central zone of diameter_mm
     around the centre (never beyond the data: a Zernike fit does not extrapolate)."""
-    _validate_kind(kind)
+    return power_maps(surface, (kind,), diameter_mm, n_samples, centre)[kind]
+
+
+def power_maps(surface: FittedSurface, kinds=POWER_KINDS, diameter_mm: float | None = None,
+               n_samples: int = 161, centre="apex") -> dict:
+    """{kind: power_map(surface, kind, ...)} for each of `kinds`, on one grid with one
+    evaluation of the surface's derivatives."""
+    for kind in kinds:
+        _validate_kind(kind)
     if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 2:
         raise InputError("n_samples", f"an integer >= 2 is required (got {n_samples!r})")
     x0, y0 = _centre(surface, centre)
@@ -209,9 +228,13 @@ def power_map(surface: FittedSurface, kind: str = "axial", diameter_mm: float | 
     tx, ty = mx + np.linspace(-half, half, n_samples), my + np.linspace(-half, half, n_samples)
     x, y = np.meshgrid(tx, ty)
     inside = (np.hypot(x, y) <= rho * (1 + 1e-12)) & (np.hypot(x - mx, y - my) <= half * (1 + 1e-12))
-    p = np.full(x.shape, np.nan)
-    p[inside] = power_D(surface, x[inside], y[inside], kind, (x0, y0))  # (the corners need none)
-    return PowerMap(kind, tx, ty, p, x0, y0)
+    kappa = curvatures_per_mm(surface, x[inside], y[inside], kinds, (x0, y0))  # (the corners need none)
+    maps = {}
+    for kind in kinds:
+        p = np.full(x.shape, np.nan)
+        p[inside] = keratometric_power_D(kappa[kind])
+        maps[kind] = PowerMap(kind, tx, ty, p, x0, y0)
+    return maps
 
 
 # ----------------------------------------------------------------------------- indices

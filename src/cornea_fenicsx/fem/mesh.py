@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry.biconic import CorneaGeometry
-from ..geometry.grid import MeshParameters, StructuredGrid, corner_scaled_jacobians, shape_factors
+from ..geometry.grid import MeshParameters, StructuredGrid, mean_shape_factor, min_scaled_jacobian
 from ..geometry.reference_nodes import reference_grid
 from ..inputs import file_sha256
 
@@ -217,8 +217,8 @@ def mesh_report(grid: StructuredGrid, geometry: CorneaGeometry) -> dict:
     report = {
         "n_meridian": n, "n_layers": nl, "symmetry": grid.params.symmetry,
         "nodes": int(len(grid.nodes)), "cells": int(len(grid.hexes)),
-        "mean_shape_factor": float(np.mean(shape_factors(grid.nodes, grid.hexes))),
-        "min_scaled_jacobian": float(corner_scaled_jacobians(grid.nodes, grid.hexes).min()),
+        "mean_shape_factor": mean_shape_factor(grid.nodes, grid.hexes),
+        "min_scaled_jacobian": min_scaled_jacobian(grid.nodes, grid.hexes),
         "apex_elevation_mm": float(np.mean(-ring[:, 2])),
         "diameter_mm": float(2 * r.mean()),
         "facets": {name: int(len(q)) for name, q in grid.facets.items()},

@@ -194,6 +194,24 @@ def corner_scaled_jacobians(nodes: np.ndarray, hexes: np.ndarray) -> np.ndarray:
     return np.linalg.det(e)
 
 
+# cells a time for the grid's quality numbers: the corners' edge vectors and their determinant's
+# copy are ~300 B a cell each (at 1M dofs, whole, ~0.4 GB at once, the run's late peak)
+_QUALITY_CHUNK = 1 << 14
+
+
+def min_scaled_jacobian(nodes: np.ndarray, hexes: np.ndarray) -> float:
+    """The least of `corner_scaled_jacobians` (NaN if one is), a chunk of cells at a time."""
+    return float(np.min([corner_scaled_jacobians(nodes, hexes[k:k + _QUALITY_CHUNK]).min()
+                         for k in range(0, len(hexes), _QUALITY_CHUNK)]))
+
+
+def mean_shape_factor(nodes: np.ndarray, hexes: np.ndarray) -> float:
+    """The mean of `shape_factors`, computed a chunk of cells at a time."""
+    total = sum(float(shape_factors(nodes, hexes[k:k + _QUALITY_CHUNK]).sum())
+                for k in range(0, len(hexes), _QUALITY_CHUNK))
+    return total / len(hexes)
+
+
 def shape_factors(nodes: np.ndarray, hexes: np.ndarray) -> np.ndarray:
     """Per-cell shape factor f = L_IP / L_OP (paper §3.2): mean in-plane edge length over the
     mean through-thickness edge length."""

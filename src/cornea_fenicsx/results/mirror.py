@@ -19,24 +19,40 @@ from ..geometry.grid import StructuredGrid, build_grid, node_indices
 def mirror_map(part: StructuredGrid) -> tuple[np.ndarray, np.ndarray]:
     """(source, sign): for every node of the whole grid, the index of its image in `part` and
     the (n, 3) signs of a vector's components there (-1 for x mirrored about x = 0, etc.)."""
-    n = part.params.n_meridian
-    ijs = node_indices(dataclasses.replace(part.params, symmetry="full"))
-    lo_i, lo_j = part.node_ijs[:, 0].min(), part.node_ijs[:, 1].min()
-    ni, nj = n + 1 - lo_i, n + 1 - lo_j
-    flip_i, flip_j = ijs[:, 0] < lo_i, ijs[:, 1] < lo_j
-    i = np.where(flip_i, n - ijs[:, 0], ijs[:, 0])
-    j = np.where(flip_j, n - ijs[:, 1], ijs[:, 1])
-    source = (i - lo_i) + ni * ((j - lo_j) + nj * ijs[:, 2])
-    sign = np.ones((len(ijs), 3))
+    source, flip_i, flip_j = _mirror_rows(part)
+    sign = np.ones((len(source), 3))
     sign[flip_i, 0] = -1.0
     sign[flip_j, 1] = -1.0
     return source, sign
 
 
+def _mirror_rows(part: StructuredGrid):
+    """(source, flip_x, flip_y): each whole-grid node's image in `part`, and whether it lies
+    across x = 0, across y = 0."""
+    n = part.params.n_meridian
+    ijs = whole_node_ijs(part)
+    lo_i, lo_j = part.node_ijs[:, 0].min(), part.node_ijs[:, 1].min()
+    ni, nj = n + 1 - lo_i, n + 1 - lo_j
+    flip_i, flip_j = ijs[:, 0] < lo_i, ijs[:, 1] < lo_j
+    i = np.where(flip_i, n - ijs[:, 0], ijs[:, 0])
+    j = np.where(flip_j, n - ijs[:, 1], ijs[:, 1])
+    return (i - lo_i) + ni * ((j - lo_j) + nj * ijs[:, 2]), flip_i, flip_j
+
+
+def whole_node_ijs(part: StructuredGrid) -> np.ndarray:
+    """(i, j, s) of every node of the whole grid, in grid order: its `node_ijs`, without
+    building it (a run's solution.npz needs no more of it)."""
+    return node_indices(dataclasses.replace(part.params, symmetry="full"))
+
+
 def mirror_vectors(part: StructuredGrid, values: np.ndarray) -> np.ndarray:
-    """A vector field at the part's nodes, (..., n_part, 3), on the whole grid's nodes."""
-    source, sign = mirror_map(part)
-    return np.asarray(values)[..., source, :] * sign
+    """A vector field at the part's nodes, (..., n_part, 3), on the whole grid's nodes (one
+    array of the result's size is made: at 1M dofs each is ~30 MB a level)."""
+    source, flip_i, flip_j = _mirror_rows(part)
+    whole = np.asarray(values, dtype=float)[..., source, :]  # (a copy: fancy indexing)
+    whole[..., flip_i, 0] *= -1.0
+    whole[..., flip_j, 1] *= -1.0
+    return whole
 
 
 def whole_grid(geometry, part: StructuredGrid) -> StructuredGrid:

@@ -8,10 +8,13 @@ model is built, draws the reference maps during the solve, then warms the layout
 (`warm_up`), and draws the figures of the last level while the run writes its tables: the
 line plots at once, beside it (`submit_beside`: in its partner, a drawing process it forks at
 its start, or else in a child forked for them), the maps once their clinical state is computed.
-`close()` waits for them, so every figure exists when the run returns.
+`close()` waits for them, so every figure exists when the run returns. A figure's data can be
+computed in the worker too (`Plotter.compute`: the clinical states, which rank 0 would
+otherwise compute in line before the solve and after it): the worker hands the value back
+through a pipe of its own, then draws the figures of it.
 
-A worker is `python -m cornea_fenicsx.results.plot_worker` with CORNEA_PLOT_WORKER=1 in its
-environment, which makes the package skip the MPI/PETSc bootstrap (`cornea_fenicsx/__init__`):
+A worker is `python -m cornea_fenicsx.results.plot_server` (results/plot_server.py: the worker's
+side) with CORNEA_PLOT_WORKER=1 in its environment, which makes the package skip the MPI/PETSc bootstrap (`cornea_fenicsx/__init__`):
 it never loads mpi4py, so it is no MPI process, also under mpirun. Jobs are pickled calls of
 the functions in `plots.py`, sent through the worker's stdin by a writer thread (the parent
 never blocks on a busy worker). CORNEA_PLOT_WORKERS=0 draws in line (same functions, same
@@ -23,19 +26,17 @@ from __future__ import annotations
 import os
 import pickle
 import queue
-import select
 import signal
-import struct
 import subprocess
 import sys
 import threading
 
+from .plot_server import RESULT, WARM_UP, PlotFailure, compute, draw, framed, receive, share_out, with_value
+
+__all__ = ["RESULT", "PlotFailure", "Pending", "Plotter", "drawing_processes", "share_out", "start_plotter"]
+
 WORKER_ENV = "CORNEA_PLOT_WORKER"
 WORKERS_ENV = "CORNEA_PLOT_WORKERS"
-
-
-class PlotFailure(RuntimeError):
-    """A figure could not be drawn (the worker's error, first line)."""
 
 
 def drawing_processes(mpi_ranks: int) -> int:
@@ -69,19 +70,50 @@ class _Worker:
         # its own session: a terminal's Ctrl-C (SIGINT to the whole foreground group) reaches the
         # run, which stops after its last converged level and still waits for the figures of it;
         # it must not kill the worker drawing them
-        argv = [sys.executable, "-m", __name__] + (["--partner"] if partner else [])
-        self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-                                        start_new_session=True)
+        read, write = os.pipe()  # the values of `Plotter.compute`, in the order asked
+        argv = [sys.executable, "-m", f"{__package__}.plot_server", "--results", str(write)] + (["--partner"] if partner else [])
+        try:
+            self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                                            start_new_session=True, pass_fds=(write,))
+        finally:
+            os.close(write)
         self.jobs: queue.Queue = queue.Queue()
         self.thread = threading.Thread(target=self._feed, daemon=True)
         self.thread.start()
+        self.results: queue.Queue = queue.Queue()
+        self.received: list = []
+        self.asked = 0
+        threading.Thread(target=self._collect, args=(read,), daemon=True).start()
+
+    def _collect(self, fd: int):
+        """Read the worker's values as they come (so that it never waits to hand one back)."""
+        try:
+            while (item := receive(fd)) is not None:
+                self.results.put(item)
+        except (OSError, EOFError, pickle.UnpicklingError):
+            pass
+        finally:
+            os.close(fd)
+            self.results.put(None)  # the worker is gone
+
+    def value(self, k: int):
+        """The k-th value asked for (waits for it); PlotFailure if the worker could not give it."""
+        while len(self.received) <= k:
+            item = self.results.get()
+            if item is None:
+                self.results.put(None)  # (for the next caller)
+                raise PlotFailure("the plot worker ended before it handed a value back")
+            self.received.append(item)
+        ok, value = self.received[k]
+        if not ok:
+            raise PlotFailure(value)
+        return value
 
     def _feed(self):
         stdin = self.process.stdin
         try:
             while (job := self.jobs.get()) is not None:
-                data = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
-                stdin.write(struct.pack(_FRAME, len(data)) + data)  # framed: see _receive
+                stdin.write(framed(job))
                 stdin.flush()
         except (BrokenPipeError, OSError):
             pass  # the worker died: close() reports its error
@@ -133,7 +165,7 @@ class Plotter:
         """Draw the kept layouts that no figure drew yet once, to no file, after the figures
         submitted so far: the figures the run waits for at its end are then redraws."""
         if self._worker is not None:
-            self._worker.jobs.put(_WARM_UP)
+            self._worker.jobs.put(WARM_UP)
 
     def submit(self, function: str, *args) -> None:
         """Draw `function(*args)`, in the background: for figures the run does not wait for."""
@@ -147,14 +179,36 @@ class Plotter:
 
     def submit_beside(self, jobs: list) -> None:
         """Draw the (function, args, cost) jobs beside the worker, which goes on with the next
-        batch at once: in its partner (`_Partner`) or else in a process forked for them. For
+        batch at once: in its partner (`plot_server._Partner`) or else in a process forked for them. For
         figures whose data is known before the next batch's is computed."""
         self._put(jobs, 1, beside=True)
+
+    def compute(self, function: str, args: tuple, jobs: list = (), parallel: int = 1,
+                beside: list = ()) -> "Pending":
+        """`function(*args)`, "module:name" of the package (e.g. "analysis.clinical:state_or_error"),
+        computed in the worker, which hands the value back, then draws the (function, args, cost)
+        `jobs` in `parallel` processes and the `beside` ones as `submit_beside` does; RESULT in
+        their args stands for the value. In line without a worker. The value is the returned
+        Pending's `result()`; where the worker could not give it, it is computed in line then."""
+        if self._worker is None:
+            value = compute(function, args)
+            self._put(with_value(list(jobs) + list(beside), value), parallel, beside=False)
+            return Pending(lambda: value)
+        worker, k = self._worker, self._worker.asked
+        worker.asked += 1
+        worker.jobs.put(("compute", function, args, max(1, parallel), list(jobs), list(beside)))
+
+        def fetch():
+            try:
+                return worker.value(k)
+            except PlotFailure:  # the figures' failure is close()'s to report; the value is the run's
+                return compute(function, args)
+        return Pending(fetch)
 
     def _put(self, jobs: list, parallel: int, beside: bool) -> None:
         if self._worker is None:
             for function, args, _ in jobs:
-                _draw(function, args)
+                draw(function, args)
             return
         self._worker.jobs.put((max(1, parallel), list(jobs), beside))
 
@@ -171,174 +225,15 @@ class Plotter:
             worker.kill()
 
 
-def _draw(function: str, args) -> None:
-    from . import plots
+class Pending:
+    """A value being computed (`Plotter.compute`): `result()` waits for it, once."""
 
-    getattr(plots, function)(*args)
+    def __init__(self, fetch):
+        self._fetch, self._done, self._value = fetch, False, None
 
-
-def share_out(jobs: list, parallel: int) -> list[list]:
-    """The jobs in at most `parallel` lists whose largest total cost is the least possible (all
-    ways tried for a run's few figures; beyond that, longest first, each to the least loaded
-    list), each list in the jobs' own order, none empty."""
-    import itertools
-
-    parallel = max(1, min(parallel, len(jobs)))
-    costs = [job[2] for job in jobs]
-    if parallel ** len(jobs) <= 256:
-        def load(owners):
-            return max(sum(c for c, o in zip(costs, owners) if o == k) for k in range(parallel))
-        owners = min(itertools.product(range(parallel), repeat=len(jobs)), key=load)
-    else:
-        loads, owners = [0.0] * parallel, [0] * len(jobs)
-        for k in sorted(range(len(jobs)), key=lambda k: -costs[k]):
-            owners[k] = loads.index(min(loads))
-            loads[owners[k]] += costs[k]
-    lists = [[job for job, o in zip(jobs, owners) if o == k] for k in range(parallel)]
-    return [part for part in lists if part]
+    def result(self):
+        if not self._done:
+            self._value, self._done = self._fetch(), True
+        return self._value
 
 
-def _fork_drawer(jobs: list) -> int:
-    """A forked child that draws `jobs` and ends: its pid."""
-    return _fork(lambda: [_draw(function, args) for function, args, _ in jobs])
-
-
-def _fork(target) -> int:
-    """A forked child that runs target() and ends without the parent's clean-up (status 1 if
-    it raised, its traceback printed): its pid."""
-    pid = os.fork()
-    if pid == 0:
-        status = 0
-        try:
-            target()
-        except BaseException:
-            import traceback
-            traceback.print_exc()
-            status = 1
-        finally:
-            sys.stderr.flush()
-            os._exit(status)
-    return pid
-
-
-def _wait_for(children: list[int]) -> None:
-    """Wait for the forked drawers; raise if one failed (it has printed its error)."""
-    failed = [pid for pid in children if os.waitpid(pid, 0)[1] != 0]
-    if failed:
-        raise PlotFailure(f"{len(failed)} forked drawing process(es) failed")
-
-
-def _draw_batch(parallel: int, jobs: list) -> None:
-    """Draw the jobs, the first share here and the others in forked children."""
-    parts = share_out(jobs, parallel)
-    children = [_fork_drawer(part) for part in parts[1:]]
-    try:
-        for function, args, _ in parts[0]:
-            _draw(function, args)
-    finally:
-        _wait_for(children)
-
-
-_WARM_UP = (0, [], False)  # parallel 0: the batch that asks to warm the layouts (Plotter.warm_up)
-_FRAME = "<Q"  # each batch is its pickle's length, then the pickle
-
-
-def _receive(fd: int):
-    """The next batch from the pipe `fd`, or None at its end. Read unbuffered, so that
-    `_pending` sees whether another batch is waiting."""
-    def read(n):
-        chunks, got = [], 0  # (a pipe gives ≤ 64 KiB a read: joined once, not concatenated)
-        while got < n and (chunk := os.read(fd, n - got)):
-            chunks.append(chunk)
-            got += len(chunk)
-        return b"".join(chunks)
-
-    head = read(struct.calcsize(_FRAME))
-    if not head:
-        return None
-    return pickle.loads(read(struct.unpack(_FRAME, head)[0]))
-
-
-def _pending(fd: int) -> bool:
-    return bool(select.select([fd], [], [], 0)[0])
-
-
-class _Partner:
-    """A drawing process the worker forks before it draws anything, fed through a pipe of its
-    own: it draws the batches drawn beside the worker. A child forked at the last level instead
-    would pay, in its first figures and in the worker's, for the pages the fork left shared
-    (copy on write: ~50 ms each); this one pays during the solve, as it warms its layouts."""
-
-    def __init__(self):
-        read, write = os.pipe()
-        self.pid = _fork(lambda: _partner_loop(read, write))
-        os.close(read)
-        try:  # a batch (a grid, its displacements) can exceed a pipe's 64 KiB: no wait to send it
-            import fcntl
-            fcntl.fcntl(write, fcntl.F_SETPIPE_SZ, 1 << 20)
-        except (ImportError, AttributeError, OSError):
-            pass
-        self.pipe = os.fdopen(write, "wb")
-
-    def send(self, batch) -> None:
-        data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
-        self.pipe.write(struct.pack(_FRAME, len(data)) + data)
-        self.pipe.flush()
-
-    def close(self) -> None:
-        """End its pipe and wait for it; raise if it failed."""
-        self.pipe.close()
-        _wait_for([self.pid])
-
-
-def _partner_loop(fd: int, worker_end: int) -> None:
-    from . import plots
-
-    os.close(worker_end)  # (the fork's copy: else the pipe would never end)
-    while (batch := _receive(fd)) is not None:
-        parallel, jobs, _ = batch
-        if parallel == 0:  # _WARM_UP (what run.py draws beside the worker: the line plots)
-            plots.warm_up(stop=lambda: _pending(fd), layouts=plots.LINE_LAYOUTS)
-        for function, args, _ in jobs:
-            _draw(function, args)
-
-
-def _serve(fd: int, partner: bool = False) -> None:
-    """The worker's loop: draw each (parallel, jobs, beside) batch from the pipe `fd` until it
-    ends; a batch `beside` goes to the partner (`_Partner`) or, without one, to a child forked
-    for it. A warm-up stops when a batch waits: drawing it warms its layouts anyway; with a
-    partner, the partner warms (the worker's own layouts are the reference maps')."""
-    from . import plots
-    # matplotlib itself (plots imports it at its first figure): ~0.5 s, done while the parent
-    # builds the model instead of when the first map arrives
-    from matplotlib.backends import backend_agg  # noqa: F401
-    from matplotlib import figure  # noqa: F401
-
-    partner = _Partner() if partner else None
-    beside = []  # the drawers of `submit_beside` without a partner, waited for at the end
-    try:
-        while (batch := _receive(fd)) is not None:
-            parallel, jobs, detached = batch
-            warm = parallel == 0  # _WARM_UP
-            if partner is not None and (detached or warm):
-                partner.send(batch)
-            elif detached:
-                beside.append(_fork_drawer(jobs))
-            elif warm:
-                plots.warm_up(stop=lambda: _pending(fd))
-            elif jobs:
-                _draw_batch(parallel, jobs)
-    finally:
-        try:
-            _wait_for(beside)
-        finally:
-            if partner is not None:
-                partner.close()
-
-
-if __name__ == "__main__":
-    _serve(sys.stdin.fileno(), partner="--partner" in sys.argv[1:])
-    # every figure is written (atomically) and nothing else is pending: skip the interpreter's
-    # tear-down of matplotlib's modules, ~0.1 s the run would wait for
-    sys.stderr.flush()
-    os._exit(0)

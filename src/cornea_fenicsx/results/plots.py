@@ -1,5 +1,5 @@
 """The PNG figures of a run, each written atomically; call on one rank (or in the plot worker,
-`plot_worker.py`). They are drawn on matplotlib's Agg canvas (`matplotlib.figure.Figure`, no
+`plot_server.py`). They are drawn on matplotlib's Agg canvas (`matplotlib.figure.Figure`, no
 pyplot: no global state, no screen) with fixed layouts: `bbox_inches="tight"` would draw every
 figure twice to measure it, and a run's figures are the same every time."""
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.clinical import ZONE_MM
-from ..analysis.optics import power_map
+from ..analysis.optics import power_maps
 from .files import atomic_write_bytes
 
 DPI = 130
@@ -311,17 +311,20 @@ def plot_fit(path: Path, data, result) -> None:
 CLINICAL_MAPS = ("axial", "tangential", "pachymetry")
 
 
-def plot_clinical_map(outdir: Path, label: str, state, kind: str) -> None:
-    """One map of a clinical state (`analysis.clinical.anterior_state`: the anterior surface
-    analysed and the pachymetry), kind in CLINICAL_MAPS: power_{axial,tangential}_{label}.png
-    (Kmax marked on the tangential map) or pachymetry_{label}.png."""
-    surf, thick = state
-    if kind == "pachymetry":
-        plot_thickness_map(outdir / f"pachymetry_{label}.png", thick, f"thickness, {label}", ZONE_MM)
+def plot_clinical_maps(outdir: Path, label: str, state, kinds=CLINICAL_MAPS) -> None:
+    """The maps of a clinical state (`analysis.clinical.state_or_error`: the anterior surface
+    analysed and the pachymetry), `kinds` of CLINICAL_MAPS: power_{axial,tangential}_{label}.png
+    (Kmax marked on the tangential map; both from one evaluation of the surface's derivatives)
+    and pachymetry_{label}.png. None where the state is an error (a mesh too coarse to fit)."""
+    if not isinstance(state, tuple):
         return
-    pm = power_map(surf.surface, kind, diameter_mm=ZONE_MM)
-    marker = (surf.kmax.x_mm, surf.kmax.y_mm) if kind == "tangential" else None
-    plot_power_map(outdir / f"power_{kind}_{label}.png", pm, f"{kind} power, {label}", marker)
+    surf, thick = state
+    powers = [kind for kind in kinds if kind != "pachymetry"]
+    for kind, pm in power_maps(surf.surface, powers, diameter_mm=ZONE_MM).items():
+        marker = (surf.kmax.x_mm, surf.kmax.y_mm) if kind == "tangential" else None
+        plot_power_map(outdir / f"power_{kind}_{label}.png", pm, f"{kind} power, {label}", marker)
+    if "pachymetry" in kinds:
+        plot_thickness_map(outdir / f"pachymetry_{label}.png", thick, f"thickness, {label}", ZONE_MM)
 
 
 def plot_progression(path: Path, steps: list[dict]) -> None:

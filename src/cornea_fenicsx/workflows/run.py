@@ -17,9 +17,8 @@ import numpy as np
 
 from ..errors import InputError, SolverFailure
 from ..results import files as out
-from ..results.plot_worker import drawing_processes, start_plotter
-from ..results.plots import CLINICAL_MAPS
-from ..results.mirror import mirror_vectors, whole_grid
+from ..results.plot_worker import RESULT, Pending, drawing_processes, start_plotter
+from ..results.mirror import mirror_vectors, whole_grid, whole_node_ijs
 from ..results.restart import RestartState, load_restart, write_restart
 from .console import InterruptFlag, Interrupted, Progress
 from .factories import build_model, make_solver, versions
@@ -74,7 +73,8 @@ class Job:
         self.t0 = time.perf_counter()
         self._whole = None  # the whole cornea's grid, when a reduced model is mirrored
         self._mesh_info = None
-        self._final = None  # (grid, displacement, clinical state) shown for the last level
+        self._final = None  # (grid, displacement, Pending clinical state or None) shown for the last level
+        self._reference = None  # the Pending clinical state of the reference geometry
         self.path = None  # the PathRun of an arc-length run
         self.progression = None  # the DamageProgression of a run with damage.progression_steps
         # where the run's wall time goes (summary.json "timings_s"; benchmarks/overhead.py)
@@ -145,10 +145,8 @@ class Job:
         levels, start_iop, increment = self._start(model)
         with self._timed("outputs_s"):
             whole = (scene_geometry(scene), self._whole_grid()) if self.mirrored else None
-            if self.rank0 and scene.output.clinical:  # needs no solve: its maps are drawn during it
-                self._reference_state = self._clinical_state(None)
-                if self.plotter is not None:
-                    self.plotter.submit_batch(self._map_jobs("reference", self._reference_state))
+            if self.rank0 and scene.output.clinical:  # needs no solve: computed and drawn during it
+                self._reference = self._clinical_state(None, "reference")
             if self.plotter is not None:
                 self.plotter.warm_up()  # the layouts the reference maps did not draw
             self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
@@ -185,6 +183,7 @@ class Job:
         if self._final is None:
             return None
         grid, _, state = self._final
+        state = state.result() if state is not None else None
         return state if isinstance(state, tuple) and grid is self.fields.grid else None
 
     def _follow(self, model, solver, levels, start_iop, increment, on_level) -> None:
@@ -300,9 +299,11 @@ class Job:
         iop = np.array([s["iop_mmHg"] for s in self.steps])
         part = model.cmesh.grid
         disp = np.array(self.displacements) if self.displacements else np.zeros((0, len(part.nodes), 3))
-        grid, disp = self._shown(disp)
+        ijs = part.node_ijs
+        if self.mirrored:  # (the whole grid is not built for it: its hexahedra are 70 MB at 1M dofs)
+            ijs, disp = whole_node_ijs(part), mirror_vectors(part, disp)
         out.write_npz(self.outdir / "solution.npz", compress=final, iop_mmHg=iop, displacement=disp,
-                      node_grid_index=grid.node_ijs, solved_part=np.array(part.params.symmetry))
+                      node_grid_index=ijs, solved_part=np.array(part.params.symmetry))
         return summary
 
     def _finish(self, failure, interrupted=False) -> dict | None:
@@ -327,7 +328,7 @@ class Job:
                 self._submit_final_figures()
             grid, final, final_state = self._final
             if final_state is not None:
-                summary["clinical"] = self._clinical(grid, final, final_state)
+                summary["clinical"] = self._clinical(grid, final, final_state.result())
         if self.plotter is not None:
             self.plotter.close()  # every figure is written when the run returns
         return summary
@@ -336,17 +337,18 @@ class Job:
         """The figures of the last converged level (rank 0), submitted as soon as it is known
         to be the last, so that they are drawn while the run writes its tables and closes. The
         line plots go first, beside the worker, when two processes draw: they need no clinical
-        state, and are drawn while it is computed."""
+        state, and are drawn while the worker computes it."""
         grid, final = self._shown(self.displacements[-1])
         plotter, beside = self.plotter, self.drawing >= 2
         lines = self._line_jobs(grid, final) if plotter is not None else []
         if beside and lines:
             plotter.submit_beside(lines)
-        final_state = self._clinical_state(final) if self.scene.output.clinical else None
+        final_state = None
+        if self.scene.output.clinical:
+            final_state = self._clinical_state(final, "final", lines)
+        elif lines and not beside:
+            plotter.submit_batch(lines)
         self._final = grid, final, final_state
-        if plotter is not None:
-            maps = self._map_jobs("final", final_state)
-            plotter.submit_batch(maps if beside else maps + lines, parallel=max(1, self.drawing - beside))
 
     def _line_jobs(self, grid, final) -> list:
         """The plot jobs of the last level's line plots (IOP-apex, the SI profile, a damage
@@ -359,24 +361,44 @@ class Job:
             jobs.append(("plot_progression", (self.outdir / "progression.png", list(self.steps)), 1.5))
         return jobs
 
-    def _map_jobs(self, label: str, state) -> list:
-        """The plot jobs of a clinical state's maps (none for a fit's error), with their costs
-        relative to a line plot's (measured on a kept background: a power map ~1.1, pachymetry ~0.95)."""
-        if not isinstance(state, tuple):
-            return []
-        cost = {"axial": 1.05, "tangential": 1.15, "pachymetry": 0.95}
-        return [("plot_clinical_map", (self.outdir, label, state, kind), cost[kind]) for kind in CLINICAL_MAPS]
+    @property
+    def _reference_state(self):
+        return None if self._reference is None else self._reference.result()
 
-    def _clinical_state(self, displacement):
-        """The anterior surface analysed and the pachymetry of the shown grid at `displacement`
-        (None: the reference), or the error of a mesh too coarse to fit, as a string."""
-        from ..analysis.clinical import anterior_state
-
+    def _clinical_state(self, displacement, label: str, lines: list = ()) -> Pending:
+        """The clinical state (`analysis.clinical.state_or_error`) of the shown grid at
+        `displacement` (None: the reference), pending: the plot worker computes it and then
+        draws its maps (and the last level's line plots `lines`, if not already drawn beside
+        it); without a worker it is computed here."""
         grid = self._whole_grid() if self.mirrored else self.model.cmesh.grid
-        try:
-            return anterior_state(grid, displacement, grid.params.symmetry)
-        except (ValueError, np.linalg.LinAlgError) as err:
-            return f"{type(err).__name__}: {err}"
+        if self.plotter is None:
+            from ..analysis.clinical import state_or_error
+
+            value = state_or_error(grid, displacement)
+            return Pending(lambda: value)
+        beside = self.drawing >= 2
+        own, next_to = self._map_jobs(label, sum(cost for *_, cost in lines) if beside else None)
+        return self.plotter.compute("analysis.clinical:state_or_error", (grid, displacement),
+                                    own + ([] if beside else list(lines)),
+                                    parallel=max(1, self.drawing - beside), beside=next_to)
+
+    # a figure's drawing time relative to a line plot's (~45 ms here, on a kept layout): the two
+    # power maps (one job: they share the surface's derivatives), the pachymetry map, and the
+    # clinical state the worker computes first
+    _POWER_MAPS_COST, _PACHYMETRY_COST, _STATE_COST = 2.0, 0.85, 0.45
+
+    def _map_jobs(self, label: str, lines_cost: float | None = None) -> tuple[list, list]:
+        """(the worker's jobs, the jobs beside it) that draw a clinical state's maps. The
+        pachymetry map goes beside the worker when exactly two processes draw and its partner,
+        busy with line plots of `lines_cost`, would still be done with it first."""
+        powers = ("plot_clinical_maps", (self.outdir, label, RESULT, ("axial", "tangential")), self._POWER_MAPS_COST)
+        pachy = ("plot_clinical_maps", (self.outdir, label, RESULT, ("pachymetry",)), self._PACHYMETRY_COST)
+        if lines_cost is None or self.drawing != 2:
+            return [powers, pachy], []
+        worker = self._STATE_COST + self._POWER_MAPS_COST
+        if max(lines_cost + self._PACHYMETRY_COST, worker) < max(lines_cost, worker + self._PACHYMETRY_COST):
+            return [powers], [pachy]
+        return [powers, pachy], []
 
     def _clinical(self, grid, displacement, final_state) -> dict:
         from ..analysis.clinical import clinical_report

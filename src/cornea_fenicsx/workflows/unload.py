@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, SolverFailure
-from ..geometry.grid import corner_scaled_jacobians
+from ..geometry.grid import min_scaled_jacobian
 from .factories import build_model, make_solver
 from .reference import scene_geometry
 
@@ -186,7 +186,7 @@ def _next_reference(forward, hexes, X, g, proposal, step_kind, history):
     candidates.append((X + 0.5 * (g - X), "half step (fallback)"))
     why = ""
     for Xn, kind in candidates:
-        if not np.all(corner_scaled_jacobians(Xn, hexes) > 0):
+        if not min_scaled_jacobian(Xn, hexes) > 0:
             continue
         un, why, info = forward(Xn)
         if un is not None:
