@@ -19,6 +19,12 @@ of every large run, ~0.45 GiB above the assembled state at 255k dofs. The forces
 RESIDUAL_CHUNK at a time (their temporaries ~130 B a truss), and only each end's flat dofs are
 kept (the (t, 6) dof table and the two ends' concatenation, 96 B a truss, are not; nor the
 blocks' Dirichlet mask and local dofs, 60 B a truss, made per chunk instead).
+
+What is kept a truss is 80 B: the trusses are stored in the residual's order (collagen first)
+with no second, sorted copy of anything; the flat dofs as int32; the reference edge X_b − X_a
+(its exact difference: the forces' rounding stays that of the edges); the rest length, the area
+and its reference value, and the truss's index in the trusswork. The ends' reference positions
+are kept by local dof (positions()), not by truss (it was 184 B a truss, 0.44 GB at 1M dofs).
 """
 
 from __future__ import annotations
@@ -46,57 +52,70 @@ class TrussAssembler:
         mine = np.zeros(len(cornea_mesh.grid.hexes), dtype=bool)
         mine[owned_grid_cells(cornea_mesh)] = True
         sel = mine[trusswork.owner_cell]
-        self.index = np.nonzero(sel)[0]                     # into the global trusswork
-        self.dofs = dofmap.dof_of_node[trusswork.nodes[sel]]               # (t, 2) local block dofs
-        assert np.all(self.dofs >= 0), "truss node not local to its owner cell's rank"
-        self.X = cornea_mesh.grid.nodes[trusswork.nodes[sel]]  # (t, 2, 3) reference positions
-        self.L = trusswork.length_mm[sel]
+        collagen = trusswork.kind == COLLAGEN
+        # this rank's trusses, collagen first: each law's are a contiguous slice
+        self.index = np.concatenate([np.nonzero(sel & collagen)[0], np.nonzero(sel & ~collagen)[0]])
+        self._n_collagen = int(np.count_nonzero(sel & collagen))
+        nodes = trusswork.nodes[self.index]
+        dofs = dofmap.dof_of_node[nodes]  # (t, 2) local block dofs
+        assert np.all(dofs >= 0), "truss node not local to its owner cell's rank"
+        bs = V.dofmap.index_map_bs
+        self._flat_a = (bs * dofs[:, 0, None] + np.arange(3)).astype(np.int32).ravel()
+        self._flat_b = (bs * dofs[:, 1, None] + np.arange(3)).astype(np.int32).ravel()
+        X = cornea_mesh.grid.nodes
+        self._dX = X[nodes[:, 1]] - X[nodes[:, 0]]  # (t, 3) reference edges
+        imap = V.dofmap.index_map
+        self._X_of_dof = np.zeros((imap.size_local + imap.num_ghosts, 3))  # reference positions
+        self._X_of_dof[dofs.ravel()] = X[nodes.ravel()]
+        del nodes, dofs
+        self.L = trusswork.length_mm[self.index]
         scale = np.ones(len(trusswork.kind)) if area_scale is None else area_scale
-        self._A_reference = trusswork.area_mm2[sel]
-        self.A = self._A_reference * scale[sel]
-        self.collagen = trusswork.kind[sel] == COLLAGEN
+        self._A_reference = trusswork.area_mm2[self.index]
+        self.A = self._A_reference * scale[self.index]
         self.laws = laws
         self.V = V
         self._coo = self._is_bc = None
         self.insert_directly = len(self.L) > DIRECT_INSERTION_ABOVE
-        self._setup_fast_residual(V.dofmap.index_map_bs)
+
+    @property
+    def dofs(self) -> np.ndarray:
+        """(t, 2) local block dofs of each truss's ends, in the trusses' order (`index`)."""
+        bs = self.V.dofmap.index_map_bs
+        return np.stack([self._flat_a[::3], self._flat_b[::3]], axis=1).astype(np.int64) // bs
+
+    @property
+    def collagen(self) -> np.ndarray:
+        """Which of the trusses (in their order, `index`) are collagen fibrils: the first ones."""
+        return np.arange(len(self.L)) < self._n_collagen
 
     # -- kinematics ------------------------------------------------------------------------
     def positions(self, u_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Deformed node positions (t, 3) of ends a and b from the local (ghosted) dof array."""
-        u = u_local.reshape(-1, 3)
-        return self.X[:, 0] + u[self.dofs[:, 0]], self.X[:, 1] + u[self.dofs[:, 1]]
+        x = self._X_of_dof + u_local.reshape(-1, 3)
+        dofs = self.dofs
+        return x[dofs[:, 0]], x[dofs[:, 1]]
+
+    def _laws(self):
+        """(slice of the trusses, law) per law: collagen first, then the crosslinks."""
+        nc = self._n_collagen
+        return (slice(0, nc), self.laws.collagen), (slice(nc, len(self.L)), self.laws.crosslink)
 
     def stretch_and_force(self, u_local):
-        """Stretch λ and force P A (N) of every truss of this rank, in their own order."""
+        """Stretch λ and force P A (N) of every truss of this rank, in their order (`index`)."""
         xa, xb = self.positions(u_local)
         stretch, force = np.empty(len(self.L)), np.empty(len(self.L))
-        for mask, law in ((self.collagen, self.laws.collagen), (~self.collagen, self.laws.crosslink)):
+        for part, law in self._laws():
             with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: _tangent_chunks
-                r = truss_forces_and_tangents(xa[mask], xb[mask], self.L[mask], self.A[mask],
+                r = truss_forces_and_tangents(xa[part], xb[part], self.L[part], self.A[part],
                                               law.stress, want_tangent=False)
-            stretch[mask], force[mask] = r.stretch, r.force
+            stretch[part], force[part] = r.stretch, r.force
         return stretch, force
 
     # -- residual ----------------------------------------------------------------------------
-    def _setup_fast_residual(self, bs: int) -> None:
-        """Precomputed arrays of the residual-only path (called at every DR iteration): the
-        trusses reordered so each law's are contiguous (slices, not boolean masks), the flat
-        dof indices of both ends, and the reference edge vectors X_b − X_a."""
-        self._order = order = np.argsort(~self.collagen, kind="stable")  # collagen first
-        self._n_collagen = int(self.collagen.sum())
-        flat = (bs * self.dofs[order, :, None] + np.arange(3)).reshape(-1, 6)  # (t, 6)
-        self._flat_a = np.ascontiguousarray(flat[:, :3].ravel())
-        self._flat_b = np.ascontiguousarray(flat[:, 3:].ravel())
-        self._dX = np.ascontiguousarray(self.X[order, 1] - self.X[order, 0])
-        self._L_sorted = self.L[order]
-        self._A_sorted = self.A[order]
-
     def set_area_scale(self, area_scale: np.ndarray) -> None:
         """New factors on the trusses' reference areas (one per truss of the whole trusswork),
         e.g. the damage 1 − d grown in place."""
         self.A = self._A_reference * np.asarray(area_scale, dtype=float)[self.index]
-        self._A_sorted = self.A[self._order]
 
     def _edges(self, u_local: np.ndarray, start: int, stop: int) -> np.ndarray:
         """Current edge vectors x_b − x_a (stop − start, 3) of trusses start..stop−1 in the
@@ -124,8 +143,8 @@ class TrussAssembler:
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         m = len(b_local)
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _tangent_chunks
-            stress = law.stress(length / self._L_sorted[start:stop])
-            d *= (stress * self._A_sorted[start:stop] / length)[:, None]  # T_b = P A (x_b − x_a)/l
+            stress = law.stress(length / self.L[start:stop])
+            d *= (stress * self.A[start:stop] / length)[:, None]  # T_b = P A (x_b − x_a)/l
             t_b = d.ravel()  # +T_b on node b, −T_b on node a: no concatenated copies
             b_local += np.bincount(self._flat_b[3 * start:3 * stop], weights=t_b, minlength=m)
             b_local -= np.bincount(self._flat_a[3 * start:3 * stop], weights=t_b, minlength=m)
@@ -147,7 +166,7 @@ class TrussAssembler:
         dw = (np.take(w_local, b) - np.take(w_local, a)).reshape(-1, 3)
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         d /= length[:, None]  # n
-        area, rest = self._A_sorted[start:stop], self._L_sorted[start:stop]
+        area, rest = self.A[start:stop], self.L[start:stop]
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: _tangent_chunks
             stretch = length / rest
             beta = law.stress(stretch) * area / length
@@ -165,8 +184,8 @@ class TrussAssembler:
         """Rank-local truss energy Σ A L ψ(λ) (N mm); reduce over ranks for the total."""
         xa, xb = self.positions(u_local)
         total = 0.0
-        for mask, law in ((self.collagen, self.laws.collagen), (~self.collagen, self.laws.crosslink)):
-            total += truss_energy(xa[mask], xb[mask], self.L[mask], self.A[mask], law.energy)
+        for part, law in self._laws():
+            total += truss_energy(xa[part], xb[part], self.L[part], self.A[part], law.energy)
         return total
 
     # -- tangent -----------------------------------------------------------------------------
@@ -191,7 +210,7 @@ class TrussAssembler:
                 # a trial state far off (collagen's exp(k2 (λ-1)²) overflows) gives inf/nan on
                 # purpose: the solvers see a non-finite residual and cut back, so numpy need not warn
                 with np.errstate(over="ignore", invalid="ignore"):
-                    r = truss_response(d, self._L_sorted[start:stop], self._A_sorted[start:stop],
+                    r = truss_response(d, self.L[start:stop], self.A[start:stop],
                                        law.stress, law.stiffness, want_tangent=True)
                 dofs = np.concatenate([self._flat_a[3 * start:3 * stop].reshape(-1, 3),
                                        self._flat_b[3 * start:3 * stop].reshape(-1, 3)], axis=1)
@@ -203,7 +222,7 @@ class TrussAssembler:
     def _setup_coo(self, J) -> None:
         imap = self.V.dofmap.index_map
         bs = self.V.dofmap.index_map_bs
-        glob_block = imap.local_to_global(self.dofs[self._order].ravel().astype(np.int32)).reshape(-1, 2)
+        glob_block = imap.local_to_global(self.dofs.ravel().astype(np.int32)).reshape(-1, 2)
         glob = (bs * glob_block[:, :, None] + np.arange(3)).reshape(-1, 6)
         rows = np.repeat(glob, 6, axis=1).ravel().astype(PETSc.IntType)
         cols = np.tile(glob, (1, 6)).ravel().astype(PETSc.IntType)
