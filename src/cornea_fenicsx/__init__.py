@@ -18,6 +18,11 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # (MPI_Init), so a plot worker (results/plot_worker.py), which draws figures with numpy and
 # matplotlib only, skips it: it is then no MPI process, also when its parent runs under mpirun.
 if os.environ.get("CORNEA_PLOT_WORKER") != "1":
+    import sys
+
+    from .plot_process import prestart
+
+    prestart(sys.argv)  # `cornea run`: its plot worker, started before this bootstrap (~0.2 s)
     import dolfinx_solver  # noqa: F401
 
 __version__ = "0.1.0"

@@ -191,13 +191,18 @@ def test_a_profiled_command_line_exits_normally_and_the_profile_is_written(tmp_p
 def test_the_plot_workers_compute_the_clinical_states_and_maps_of_a_run_in_line(tmp_path, scene, sets):
     """The reference and final clinical states are computed by the plot worker (its partner
     drawing beside it) and handed back: the summary's numbers and every figure are those of a
-    run that draws and computes all in line."""
+    run that draws and computes all in line. The worker's run is the `cornea` console script,
+    which starts its worker before the MPI bootstrap (plot_process.prestart)."""
     runs = {}
     for workers in ("0", "2"):
         out = tmp_path / f"w{workers}"
-        args = [a for s in sets for a in ("--set", s)]
-        res = _cornea("run", str(ROOT / "demos" / scene), "-o", str(out), "--quiet", *args,
-                      env={"CORNEA_PLOT_WORKERS": workers})
+        args = ["run", str(ROOT / "demos" / scene), "-o", str(out), "--quiet"] + [a for s in sets for a in ("--set", s)]
+        env = {**os.environ, "CORNEA_PLOT_WORKERS": workers}
+        if workers == "0":
+            res = _cornea(*args, env=env)
+        else:
+            res = subprocess.run([str(Path(sys.executable).parent / "cornea"), *args], capture_output=True,
+                                 text=True, cwd=ROOT, timeout=600, env=env)
         assert res.returncode == 0, res.stderr
         runs[workers] = out
     inline, worker = (json.loads((runs[w] / "summary.json").read_text()) for w in ("0", "2"))

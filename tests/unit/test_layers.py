@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[2] / "src" / "cornea_fenicsx"
-BASE = {"errors", "validation", "inputs", "exports"}          # importable by every layer
+BASE = {"errors", "validation", "inputs", "exports", "plot_process"}  # importable by every layer
 LAYERS = ["geometry", "constitutive", "microstructure", "fem", "solvers", "analysis", "results",
           "workflows", "cli"]
 PURE = ("geometry", "constitutive", "microstructure")

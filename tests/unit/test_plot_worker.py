@@ -210,3 +210,30 @@ def test_a_value_from_a_dead_worker_is_computed_in_line():
     assert np.allclose(pending.result(), [67.5])
     with pytest.raises(PlotFailure):
         plotter.close()
+
+
+@pytest.mark.serial
+def test_a_cornea_run_starts_its_worker_first_and_a_run_without_figures_stops_it(monkeypatch):
+    from cornea_fenicsx import plot_process
+    from cornea_fenicsx.results.plot_worker import start_plotter
+
+    monkeypatch.delenv(WORKERS_ENV, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    for argv, env in ((["/venv/bin/cornea", "check", "s.toml"], {}), (["/venv/bin/python", "run"], {}),
+                      (["/venv/bin/cornea", "run", "s.toml"], {"PMI_RANK": "1", "PMI_SIZE": "2"})):
+        for name, value in env.items():
+            monkeypatch.setenv(name, value)
+        plot_process.prestart(argv)
+        assert plot_process.take_prestarted() is None, argv  # not `cornea run` on rank 0
+    monkeypatch.setenv("PMI_RANK", "0")
+    plot_process.prestart(["/venv/bin/cornea", "run", "s.toml"])  # rank 0 of 2: no partner
+    process = plot_process._PRESTARTED[0]
+    assert process.poll() is None and plot_process._PRESTARTED[2] is False
+    assert start_plotter(False, 2) is None  # the scene draws no figures: the worker is stopped
+    assert process.poll() is not None and plot_process.take_prestarted() is None
+    plot_process.prestart(["/venv/bin/cornea", "run", "s.toml"])
+    process = plot_process._PRESTARTED[0]
+    plotter = start_plotter(True, 2)
+    assert plotter._worker.process is process  # taken over, not started again
+    plotter.close()
+    assert process.returncode == 0

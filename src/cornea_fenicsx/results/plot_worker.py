@@ -27,38 +27,33 @@ import os
 import pickle
 import queue
 import signal
-import subprocess
-import sys
 import threading
 
+from ..plot_process import WORKER_ENV, WORKERS_ENV, drawing_processes, spawn_worker, take_prestarted
 from .plot_server import RESULT, WARM_UP, PlotFailure, compute, draw, framed, receive, share_out, with_value
 
-__all__ = ["RESULT", "PlotFailure", "Pending", "Plotter", "drawing_processes", "share_out", "start_plotter"]
-
-WORKER_ENV = "CORNEA_PLOT_WORKER"
-WORKERS_ENV = "CORNEA_PLOT_WORKERS"
-
-
-def drawing_processes(mpi_ranks: int) -> int:
-    """How many processes draw the figures a run waits for at its end: the cores that rank 0's
-    peers leave (rank 0 itself only waits then), at most 4; 0 to draw in line, without a worker.
-    CORNEA_PLOT_WORKERS=N overrides."""
-    if WORKERS_ENV in os.environ:
-        return max(int(os.environ[WORKERS_ENV]), 0)
-    return min(4, max(1, (os.cpu_count() or 1) - (mpi_ranks - 1)))
+__all__ = ["RESULT", "WORKER_ENV", "WORKERS_ENV", "PlotFailure", "Pending", "Plotter", "drawing_processes",
+           "share_out", "start_plotter"]
 
 
 def start_plotter(enabled: bool, mpi_ranks: int) -> "Plotter | None":
-    """A run's Plotter, its worker started now (None where `enabled` is False: no figures, or
-    not rank 0)."""
+    """A run's Plotter, its worker the one `plot_process.prestart` started, or started now (None
+    where `enabled` is False: no figures, or not rank 0; a worker started early is stopped)."""
     drawers = drawing_processes(mpi_ranks)
-    return Plotter(drawers > 0, partner=drawers >= 2) if enabled else None
+    started = take_prestarted()
+    worker = _Worker(started[2], started[:2]) if started is not None else None
+    if worker is not None and (not enabled or worker.partner != (drawers >= 2)):
+        worker.kill()
+        worker = None
+    return Plotter(drawers > 0, partner=drawers >= 2, started=worker) if enabled else None
 
 
 class _Worker:
     """One worker interpreter and the thread that feeds its stdin."""
 
-    def __init__(self, partner: bool = False):
+    def __init__(self, partner: bool = False, spawned=None):
+        """spawned: (process, results fd) of `plot_process.spawn_worker`, else a new worker."""
+        self.partner = partner
         # PETSc's initialisation (the first dolfinx import) sets SIGPIPE back to its default, so a
         # write to a worker that has died would kill this process; Python's own default ignores
         # it, and the writer thread then sees the BrokenPipeError it handles
@@ -66,17 +61,7 @@ class _Worker:
             signal.signal(signal.SIGPIPE, signal.SIG_IGN)
         except ValueError:  # not the main thread: the disposition stays as it is
             pass
-        env = {**os.environ, WORKER_ENV: "1"}
-        # its own session: a terminal's Ctrl-C (SIGINT to the whole foreground group) reaches the
-        # run, which stops after its last converged level and still waits for the figures of it;
-        # it must not kill the worker drawing them
-        read, write = os.pipe()  # the values of `Plotter.compute`, in the order asked
-        argv = [sys.executable, "-m", f"{__package__}.plot_server", "--results", str(write)] + (["--partner"] if partner else [])
-        try:
-            self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-                                            start_new_session=True, pass_fds=(write,))
-        finally:
-            os.close(write)
+        self.process, read = spawned if spawned is not None else spawn_worker(partner)
         self.jobs: queue.Queue = queue.Queue()
         self.thread = threading.Thread(target=self._feed, daemon=True)
         self.thread.start()
@@ -151,11 +136,12 @@ class _Worker:
 class Plotter:
     """Draw figures (functions of `plots.py`, by name) in a worker process, or in line when
     `worker` is False. partner: the worker forks a second drawing process at its start, for
-    the figures drawn beside it (`submit_beside`)."""
+    the figures drawn beside it (`submit_beside`). started: a worker started in advance
+    (`prestart`), to use instead of a new one."""
 
-    def __init__(self, worker: bool = True, partner: bool = False):
-        self._worker = None
-        if worker:
+    def __init__(self, worker: bool = True, partner: bool = False, started: "_Worker | None" = None):
+        self._worker = started
+        if worker and started is None:
             try:
                 self._worker = _Worker(partner)
             except OSError:  # no process to be had (limits, a sandbox): the same figures, in line
