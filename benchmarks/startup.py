@@ -127,8 +127,8 @@ def measure(case: str, repeats: int) -> list[dict]:
 def plot(rows: list[dict], path: Path) -> None:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7, 0.5 + 0.45 * len(rows)))
-    ax = fig.add_axes((0.22, 0.2, 0.74, 0.72))
+    fig = Figure(figsize=(7.5, 0.5 + 0.45 * len(rows)))
+    ax = fig.add_axes((0.27, 0.2, 0.70, 0.72))  # (room for "keratoconus, outputs off")
     labels = [f"{r['case']}, outputs {r['outputs']}" for r in rows]
     left = [0.0] * len(rows)
     for part in PARTS:
