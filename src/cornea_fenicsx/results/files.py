@@ -6,6 +6,7 @@ Rank 0 writes; gathered arrays are in grid node order (the order of `cornea expo
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -18,7 +19,11 @@ import numpy as np
 from ..geometry.reference_nodes import NODES_FORMAT
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
+@contextlib.contextmanager
+def atomic_file(path: Path):
+    """A binary file to write `path` through: a temporary file in the same directory, renamed
+    onto `path` when the block ends, removed if it raises. Streamed into, a large file (a
+    mirrored solution.npz at 1M dofs: ~70 MB) needs no copy of itself in memory."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -27,12 +32,17 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; results are for sharing
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            yield fh
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    with atomic_file(path) as fh:
+        fh.write(data)
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -53,9 +63,8 @@ def _json_default(obj):
 
 def write_npz(path: Path, compress: bool = True, **arrays) -> None:
     """compress=False for a file rewritten at every level (deflate costs ~7x the write)."""
-    buf = io.BytesIO()
-    (np.savez_compressed if compress else np.savez)(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    with atomic_file(path) as fh:  # (streamed: no in-memory copy of the file)
+        (np.savez_compressed if compress else np.savez)(fh, **arrays)
 
 
 def write_curve_csv(path: Path, steps: list[dict]) -> None:
@@ -71,8 +80,7 @@ def write_curve_csv(path: Path, steps: list[dict]) -> None:
 
 def write_reference_nodes(path: Path, nodes: np.ndarray, params, **extra) -> None:
     """Write a reference_nodes file (atomically) that `check_reference_nodes` accepts."""
-    buf = io.BytesIO()
-    np.savez(buf, nodes=np.asarray(nodes, dtype=float), n_meridian=np.array(params.n_meridian),
-             n_layers=np.array(params.n_layers), symmetry=np.array(params.symmetry),
-             format=np.array(NODES_FORMAT), **{k: np.asarray(v) for k, v in extra.items()})
-    atomic_write_bytes(Path(path), buf.getvalue())
+    with atomic_file(path) as fh:
+        np.savez(fh, nodes=np.asarray(nodes, dtype=float), n_meridian=np.array(params.n_meridian),
+                 n_layers=np.array(params.n_layers), symmetry=np.array(params.symmetry),
+                 format=np.array(NODES_FORMAT), **{k: np.asarray(v) for k, v in extra.items()})
