@@ -162,14 +162,15 @@ def test_without_a_worker_process_the_figures_are_drawn_in_line(tmp_path, monkey
     assert all((tmp_path / name).stat().st_size > 0 for name in NAMES)
 
 
-def _clinical_maps(plotter, outdir, grid, displacement):
+def _clinical_maps(plotter, outdir, grid, displacement, overlap=True):
     """A run's clinical state and its maps: the power maps in the worker, pachymetry beside it."""
     from cornea_fenicsx.results.plot_worker import RESULT
 
     outdir.mkdir()
     own = [("plot_clinical_maps", (outdir, "final", RESULT, ("axial", "tangential")), 2.0)]
     beside = [("plot_clinical_maps", (outdir, "final", RESULT, ("pachymetry",)), 1.0)]
-    pending = plotter.compute("analysis.clinical:state_or_error", (grid, displacement), own, beside=beside)
+    pending = plotter.compute("analysis.clinical:state_or_error", (grid, displacement), own, beside=beside,
+                              overlap=overlap)
     value = pending.result()
     plotter.close()
     return value
@@ -188,6 +189,17 @@ def test_a_value_computed_in_the_worker_is_the_one_in_line_and_its_figures_match
     assert names == ["pachymetry_final.png", "power_axial_final.png", "power_tangential_final.png"]
     for name in names:
         assert (tmp_path / "worker" / name).read_bytes() == (tmp_path / "inline" / name).read_bytes(), name
+
+
+@pytest.mark.serial
+def test_without_overlap_the_partner_draws_once_the_worker_has_drawn_its_own(tmp_path):
+    """(the reference maps, drawn during the solve: one drawing process busy at a time)"""
+    from unit.test_plots import BULGE, GRID
+
+    _clinical_maps(Plotter(partner=True), tmp_path / "maps", GRID, BULGE, overlap=False)
+    written = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "maps").iterdir()}
+    assert written["pachymetry_final.png"] > max(written["power_axial_final.png"],
+                                                 written["power_tangential_final.png"])
 
 
 @pytest.mark.serial

@@ -5,7 +5,7 @@ figures drawn beside it, and computes the values `Plotter.compute` asks for.
 Run as `python -m cornea_fenicsx.results.plot_server --results FD [--partner]` with
 CORNEA_PLOT_WORKER=1 (no MPI: `cornea_fenicsx/__init__`). Its stdin carries batches, each
 framed as its pickle's length then the pickle: (parallel, jobs, beside) of (function, args,
-cost) jobs, `WARM_UP`, or ("compute", function, args, parallel, jobs, beside jobs). The values
+cost) jobs, `WARM_UP`, or ("compute", function, args, parallel, jobs, beside jobs, overlap). The values
 go back through the pipe FD in the order asked, each (ok, value or error line). It exits 0
 once every figure is written, else with the first error on its stderr.
 """
@@ -199,7 +199,7 @@ class _Results:
 def _compute_batch(batch, results: _Results):
     """A compute batch's value handed back (or its error's first line), and its (jobs,
     parallel, beside jobs) with the value in their args; no jobs if it failed."""
-    _, function, args, parallel, jobs, beside = batch
+    _, function, args, parallel, jobs, beside, _ = batch
     try:
         value = compute(function, args)
     except Exception as err:  # the parent computes it again in line, and reports the error there
@@ -213,8 +213,10 @@ def serve(fd: int, partner: bool = False, results_fd: int | None = None) -> None
     """The worker's loop: draw each (parallel, jobs, beside) batch from the pipe `fd` until it
     ends; a batch `beside` goes to the partner (`_Partner`) or, without one, to a child forked
     for it. A compute batch's value goes back through `results_fd` first, then its jobs are
-    drawn with it, those beside it sent to the partner before. A warm-up stops when a batch waits: drawing it warms its layouts anyway; with a
-    partner, the partner warms (the worker's own layouts are the reference maps')."""
+    drawn with it, those beside it sent to the partner before (overlap) or after them (so that
+    one drawing process is busy at a time, beside a solve that needs the other core). A warm-up
+    stops when a batch waits: drawing it warms its layouts anyway; with a partner, the partner
+    warms (the worker's own layouts are the reference maps')."""
     from . import plots
     # matplotlib itself (plots imports it at its first figure): ~0.5 s, done while the parent
     # builds the model instead of when the first map arrives
@@ -228,12 +230,15 @@ def serve(fd: int, partner: bool = False, results_fd: int | None = None) -> None
         while (batch := receive(fd)) is not None:
             if batch[0] == "compute":
                 jobs, parallel, detached_jobs = _compute_batch(batch, results)
-                if detached_jobs and partner is not None:  # (first: it starts on them while this draws)
+                overlap = batch[-1]
+                if detached_jobs and partner is not None and overlap:  # (first: it starts on them while this draws)
                     partner.send((1, detached_jobs, True))
-                elif detached_jobs:
+                elif detached_jobs and partner is None:
                     beside.append(_fork_drawer(detached_jobs))
                 if jobs:
                     _draw_batch(parallel, jobs)
+                if detached_jobs and partner is not None and not overlap:  # (after: one of us draws at a time)
+                    partner.send((1, detached_jobs, True))
                 continue
             parallel, jobs, detached = batch
             warm = parallel == 0  # WARM_UP

@@ -170,19 +170,22 @@ class Plotter:
         self._put(jobs, 1, beside=True)
 
     def compute(self, function: str, args: tuple, jobs: list = (), parallel: int = 1,
-                beside: list = ()) -> "Pending":
+                beside: list = (), overlap: bool = True) -> "Pending":
         """`function(*args)`, "module:name" of the package (e.g. "analysis.clinical:state_or_error"),
         computed in the worker, which hands the value back, then draws the (function, args, cost)
         `jobs` in `parallel` processes and the `beside` ones as `submit_beside` does; RESULT in
-        their args stands for the value. In line without a worker. The value is the returned
-        Pending's `result()`; where the worker could not give it, it is computed in line then."""
+        their args stands for the value. overlap: the partner starts on the `beside` jobs at
+        once (figures the run waits for); else once the worker has drawn its own, so that one
+        drawing process is busy at a time (figures drawn during the solve, which needs the
+        other core). In line without a worker. The value is the returned Pending's `result()`;
+        where the worker could not give it, it is computed in line then."""
         if self._worker is None:
             value = compute(function, args)
             self._put(with_value(list(jobs) + list(beside), value), parallel, beside=False)
             return Pending(lambda: value)
         worker, k = self._worker, self._worker.asked
         worker.asked += 1
-        worker.jobs.put(("compute", function, args, max(1, parallel), list(jobs), list(beside)))
+        worker.jobs.put(("compute", function, args, max(1, parallel), list(jobs), list(beside), overlap))
 
         def fetch():
             try:

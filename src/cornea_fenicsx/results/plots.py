@@ -132,7 +132,7 @@ def png_bytes(rgb: np.ndarray, software: str = "") -> bytes:
     rows[:, 1:].reshape(h, w, 3)[...] = rgb[..., :3]  # one copy, also from RGBA (no reshape copy)
     text = chunk(b"tEXt", b"Software\0" + software.encode("latin-1")) if software else b""
     return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + text
-            + chunk(b"IDAT", zlib.compress(rows.tobytes(), 3)) + chunk(b"IEND", b""))
+            + chunk(b"IDAT", zlib.compress(rows, 3)) + chunk(b"IEND", b""))  # (rows: no bytes copy)
 
 
 def label_map(ax, title: str) -> None:
@@ -320,7 +320,8 @@ def plot_clinical_maps(outdir: Path, label: str, state, kinds=CLINICAL_MAPS) -> 
         return
     surf, thick = state
     powers = [kind for kind in kinds if kind != "pachymetry"]
-    for kind, pm in power_maps(surf.surface, powers, diameter_mm=ZONE_MM).items():
+    # (no sampling of the surface for a pachymetry map alone: its grid is the thickness's own)
+    for kind, pm in (power_maps(surf.surface, powers, diameter_mm=ZONE_MM) if powers else {}).items():
         marker = (surf.kmax.x_mm, surf.kmax.y_mm) if kind == "tangential" else None
         plot_power_map(outdir / f"power_{kind}_{label}.png", pm, f"{kind} power, {label}", marker)
     if "pachymetry" in kinds:

@@ -75,6 +75,7 @@ class Job:
         self._mesh_info = None
         self._final = None  # (grid, displacement, Pending clinical state or None) shown for the last level
         self._reference = None  # the Pending clinical state of the reference geometry
+        self._summary = None  # rank 0: the summary of the final tables (`_close_levels`)
         self.path = None  # the PathRun of an arc-length run
         self.progression = None  # the DamageProgression of a run with damage.progression_steps
         # where the run's wall time goes (summary.json "timings_s"; benchmarks/overhead.py)
@@ -106,7 +107,7 @@ class Job:
                     solver.close()
             finally:
                 model.close()
-            summary = self._finish(failure, interrupted is not None)
+            summary = self._finish()
         except BaseException:
             if self.plotter is not None:
                 self.plotter.abort()
@@ -174,8 +175,18 @@ class Job:
             # the levels' outputs are timed inside the ramp (on_level): the rest is the solve
             self.timings["solve_s"] += time.perf_counter() - t0 - (self.timings["outputs_s"] - outputs_before)
         with self._timed("outputs_s"):
-            self.fields.close(self._final_anterior_state())
+            self._close_levels(failure, interrupted is not None)
         return failure, interrupted
+
+    def _close_levels(self, failure, interrupted: bool) -> None:
+        """After the last level: its figures submitted if the run stopped before it, the final
+        tables written (rank 0) while the plot worker computes its clinical state, then the
+        fields closed, their anterior surface showing that state."""
+        if self.rank0:
+            if self.steps and self._final is None:  # the run stopped before its last level
+                self._submit_final_figures()
+            self._summary = self._write_final_tables(failure, interrupted)
+        self.fields.close(self._final_anterior_state())
 
     def _final_anterior_state(self):
         """The last level's anterior state if it was analysed on the grid the fields show (rank 0;
@@ -306,26 +317,29 @@ class Job:
                       node_grid_index=ijs, solved_part=np.array(part.params.symmetry))
         return summary
 
-    def _finish(self, failure, interrupted=False) -> dict | None:
+    def _finish(self) -> dict | None:
         if not self.rank0:
             return None
         with self._timed("outputs_s"):
-            summary = self._write_results(failure, interrupted)
+            summary = self._write_results()
         summary["timings_s"] = {**self.timings, "total_s": time.perf_counter() - self.t0}
         out.write_json(self.outdir / "summary.json", summary)
         return summary
 
-    def _write_results(self, failure, interrupted) -> dict:
-        """The tables, the clinical report and the figures of the converged levels."""
+    def _write_final_tables(self, failure, interrupted: bool) -> dict:
+        """The tables of the converged levels, with the run's status; the summary."""
         status = "interrupted" if interrupted else ("completed" if failure is None else "failed")
         if status == "completed" and self.path is not None and self.path.limit_load is not None:
             status = "limit-load"  # the target lies beyond the limit load: the run's answer
         if status == "completed" and self.progression is not None and self.progression.critical is not None:
             status = "critical-damage"  # equilibrium lost as the damage grew: the run's answer
-        summary = self._write_tables(status, None if failure is None else str(failure), final=True)
+        return self._write_tables(status, None if failure is None else str(failure), final=True)
+
+    def _write_results(self) -> dict:
+        """The summary with the clinical report, once the figures of the converged levels are
+        written."""
+        summary = self._summary
         if self.steps:
-            if self._final is None:  # the run stopped before its last level
-                self._submit_final_figures()
             grid, final, final_state = self._final
             if final_state is not None:
                 summary["clinical"] = self._clinical(grid, final, final_state.result())
@@ -378,9 +392,12 @@ class Job:
             return Pending(lambda: value)
         beside = self.drawing >= 2
         own, next_to = self._map_jobs(label, sum(cost for *_, cost in lines) if beside else None)
+        # the reference's maps are drawn during the solve: one drawing process at a time, the
+        # solve has the other core (overlap: ~30 ms of its time otherwise)
         return self.plotter.compute("analysis.clinical:state_or_error", (grid, displacement),
                                     own + ([] if beside else list(lines)),
-                                    parallel=max(1, self.drawing - beside), beside=next_to)
+                                    parallel=max(1, self.drawing - beside), beside=next_to,
+                                    overlap=displacement is not None)
 
     # a figure's drawing time relative to a line plot's (~45 ms here, on a kept layout): the two
     # power maps (one job: they share the surface's derivatives), the pachymetry map, and the
