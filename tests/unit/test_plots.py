@@ -112,3 +112,64 @@ def test_warm_up_stops_when_asked_before_each_layout(tmp_path, monkeypatch):
     assert asked == [0, 1] and len(plots._KEPT) == 1
     plots.warm_up()  # later, the rest
     assert set(plots._KEPT) == set(FIGURES)
+
+
+def _full_draw(fig) -> np.ndarray:
+    """The kept Figure drawn whole, every artist included: what its blitted PNG must equal."""
+    for artist in fig.findobj(lambda a: a.get_animated()):
+        artist.set_animated(False)
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+
+def _count_full_draws(fig) -> list:
+    renders = []
+    fig.canvas.draw = lambda draw=fig.canvas.draw: renders.append(1) or draw()
+    return renders
+
+
+PREDICTED = [*STEPS[:-1], {**STEPS[-1], "apex_displacement_mm": 1.005 * STEPS[-1]["apex_displacement_mm"]}]
+PREPARED = {  # a line plot's background rendered in advance (the last level's apex predicted), then the plot
+    "iop_apex": (lambda: plots.prepare_iop_apex("ramp", [s["apex_displacement_mm"] for s in PREDICTED],
+                                                [s["iop_mmHg"] for s in PREDICTED]),
+                 FIGURES["iop_apex"][0]),
+    "si_profile": (lambda: plots.prepare_si_profile(GRID), FIGURES["si_profile"][0]),
+}
+
+
+@pytest.mark.parametrize("layout", sorted(PREPARED))
+def test_a_line_plot_on_its_prepared_background_equals_a_full_draw(layout, tmp_path):
+    plots._KEPT.clear()
+    prepare, plot = PREPARED[layout]
+    prepare()
+    (fig, *_), = plots._KEPT.values()
+    renders = _count_full_draws(fig)
+    plot(tmp_path / "blit.png")
+    assert renders == []  # drawn on the background prepared
+    assert np.array_equal(_pixels(tmp_path / "blit.png"), _full_draw(fig))
+
+
+def test_the_iop_apex_limits_hold_the_data_and_are_the_same_for_nearby_data():
+    for hi in (0.0123, 0.0871, 0.1654, 30.0):
+        lo_lim, hi_lim = plots.rounded_limits(0.0, hi)
+        assert lo_lim < 0.0 and hi * 1.03 < hi_lim < hi * 1.03 * plots.LIMIT_STEP
+        same = [f for f in np.linspace(0.9, 1.1, 201) if plots.rounded_limits(0.0, f * hi) == (lo_lim, hi_lim)]
+        assert 0.03 < max(same) - min(same) <= 0.04 + 1e-9  # (one step of rounding holds them)
+    lo_lim, hi_lim = plots.rounded_limits(-0.02, 0.1)  # (an apex that sinks first)
+    assert lo_lim < -0.02 and hi_lim > 0.1
+
+
+def test_an_si_section_that_leaves_the_reference_limits_widens_them_at_equal_scale(tmp_path):
+    plots._KEPT.clear()
+    plots.prepare_si_profile(GRID)
+    (fig, ax), = plots._KEPT.values()
+    renders = _count_full_draws(fig)
+    lifted = 40 * BULGE  # the apex ~2 mm up: out of the reference's frame
+    plots.plot_si_profile(tmp_path / "si.png", GRID, lifted, 30.0)
+    assert renders == [1]  # a frame of its own
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    for y, z in plots.si_section(GRID, lifted).values():
+        assert x0 < y.min() and y.max() < x1 and y0 < z.min() and z.max() < y1
+    width, height = ax.get_position().size * fig.get_size_inches()
+    assert (y1 - y0) / (x1 - x0) == pytest.approx(height / width)  # equal scale on both axes
+    assert np.array_equal(_pixels(tmp_path / "si.png"), _full_draw(fig))

@@ -100,13 +100,22 @@ def _wait_for(children: list[int]) -> None:
         raise PlotFailure(f"{len(failed)} forked drawing process(es) failed")
 
 
-def _draw_batch(parallel: int, jobs: list) -> None:
-    """Draw the jobs, the first share here and the others in forked children."""
+def optional(function: str) -> bool:
+    """Whether a job may be dropped when other work waits: the background of a plot whose
+    data are predicted (`plots.prepare_iop_apex`, sent during the last level), which the
+    plot renders itself if it is missing or was mispredicted."""
+    return function == "prepare_iop_apex"
+
+
+def _draw_batch(parallel: int, jobs: list, waiting=lambda: False) -> None:
+    """Draw the jobs, the first share here and the others in forked children; optional ones
+    only while nothing is `waiting()`."""
     parts = share_out(jobs, parallel)
     children = [_fork_drawer(part) for part in parts[1:]]
     try:
         for function, args, _ in parts[0]:
-            draw(function, args)
+            if not (optional(function) and waiting()):
+                draw(function, args)
     finally:
         _wait_for(children)
 
@@ -177,7 +186,8 @@ def _partner_loop(fd: int, worker_end: int) -> None:
         if parallel == 0:  # WARM_UP (what run.py draws beside the worker: the line plots)
             plots.warm_up(stop=lambda: _pending(fd), layouts=plots.LINE_LAYOUTS)
         for function, args, _ in jobs:
-            draw(function, args)
+            if not (optional(function) and _pending(fd)):  # (the last level's figures wait)
+                draw(function, args)
 
 
 class _Results:
@@ -249,7 +259,7 @@ def serve(fd: int, partner: bool = False, results_fd: int | None = None) -> None
             elif warm:
                 plots.warm_up(stop=lambda: _pending(fd))
             elif jobs:
-                _draw_batch(parallel, jobs)
+                _draw_batch(parallel, jobs, waiting=lambda: _pending(fd))
     finally:
         results.close()
         try:

@@ -147,6 +147,11 @@ class Plotter:
             except OSError:  # no process to be had (limits, a sandbox): the same figures, in line
                 self._worker = None
 
+    @property
+    def in_background(self) -> bool:
+        """Whether figures are drawn in a worker process (else in line, in this one)."""
+        return self._worker is not None
+
     def warm_up(self) -> None:
         """Draw the kept layouts that no figure drew yet once, to no file, after the figures
         submitted so far: the figures the run waits for at its end are then redraws."""

@@ -1,138 +1,20 @@
 """The PNG figures of a run, each written atomically; call on one rank (or in the plot worker,
-`plot_server.py`). They are drawn on matplotlib's Agg canvas (`matplotlib.figure.Figure`, no
-pyplot: no global state, no screen) with fixed layouts: `bbox_inches="tight"` would draw every
-figure twice to measure it, and a run's figures are the same every time."""
+`plot_server.py`). They are drawn on kept Figures with fixed layouts (`canvas.py`), on
+backgrounds rendered once where a figure's frame can be known before its data: a map's extent,
+the IOP-apex plot's rounded limits (`prepare_iop_apex`, from the level before the last), the SI
+section's reference line (`prepare_si_profile`)."""
 
 from __future__ import annotations
 
-import io
-import weakref
 from pathlib import Path
 
 import numpy as np
 
 from ..analysis.clinical import ZONE_MM
 from ..analysis.optics import power_maps
-from .files import atomic_write_bytes
-
-DPI = 130
-# axes and colour bar rectangles (left, bottom, width, height) in figure fractions
-_MAP_AXES, _MAP_COLORBAR = (0.13, 0.11, 0.64, 0.80), (0.80, 0.11, 0.035, 0.80)
-_PLOT_AXES = (0.15, 0.13, 0.80, 0.78)
-
-
-def figure(size_in, rect=None):
-    """A Figure on the Agg canvas (matplotlib imported here, on first use) and its axes at
-    `rect`, or with the default subplot layout when rect is None."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size_in)
-    ax = fig.add_axes(rect) if rect is not None else fig.add_subplot()
-    return fig, ax
-
-
-# The run's figures have fixed layouts, so a process keeps one Figure per layout and redraws it:
-# matplotlib then builds each axis's ticks, and measures their labels, once per process instead
-# of at every figure (most of a map's time). The plot worker warms them (`warm_up`) while the
-# model is solved; the figures of the last level, which the run waits for, are then redraws.
-_KEPT: dict[str, tuple] = {}
-_LAYOUTS = {"map": ((5.5, 4.6), (_MAP_AXES, _MAP_COLORBAR)), "iop_apex": ((5, 4), (_PLOT_AXES,)),
-            "si_profile": ((7, 3.2), ((0.10, 0.15, 0.86, 0.74),))}
-
-
-def kept_figure(layout: str):
-    """(fig, axes...) of a fixed layout: this process's kept Figure, emptied of what the last
-    figure drew on it, or a new one on its own Agg canvas, which keeps its renderer."""
-    if layout in _KEPT:
-        fig, *axes = _KEPT[layout]
-        for ax in axes:
-            _empty(ax)
-        return (fig, *axes)
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    size_in, rects = _LAYOUTS[layout]
-    fig = Figure(figsize=size_in, dpi=DPI)
-    FigureCanvasAgg(fig)
-    _KEPT[layout] = kept = (fig, *[fig.add_axes(r) for r in rects])
-    return kept
-
-
-LINE_LAYOUTS = ("iop_apex", "si_profile")
-
-
-def warm_up(stop=lambda: False, layouts=None) -> None:
-    """Draw each kept layout (of `layouts`, default all) that no figure drew yet once, to no
-    file, so that its ticks and renderer exist: the plot worker does it while the model is
-    solved. Before each layout `stop()` is asked whether to end here (figures are waiting:
-    the worker draws them instead, a cold layout costing less than a warm-up)."""
-    for layout in _LAYOUTS if layouts is None else layouts:
-        if layout in _KEPT:
-            continue
-        if stop():
-            return
-        fig, ax, *_ = kept_figure(layout)
-        ax.plot([-4.0, 4.0], [-4.0, 4.0])
-        fig.canvas.draw()
-
-
-def _empty(ax) -> None:
-    """Remove what was drawn on a kept axes and forget its data limits; keep its ticks."""
-    for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches, *ax.images]:
-        artist.remove()
-    if ax.legend_ is not None:
-        ax.legend_.remove()
-    ax.ignore_existing_data_limits = True
-    ax.set_autoscale_on(True)
-    ax.set_prop_cycle(None)  # the next line's colour is the first again
-
-
-def save_figure(fig, path: Path, tight: bool = True) -> None:
-    """Write fig as PNG atomically. tight: crop to the drawn extent (draws the figure twice);
-    the run's own figures have fixed layouts and pass False."""
-    if not tight:
-        atomic_write_bytes(path, _rgb_png(fig))
-        return
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def _rgb_png(fig) -> bytes:
-    """The figure drawn at DPI on its Agg canvas, as an RGB PNG."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    fig.set_dpi(DPI)
-    canvas.draw()
-    return _png_of_canvas(canvas)
-
-
-def _png_of_canvas(canvas) -> bytes:
-    """What the Agg canvas holds, as an RGB PNG."""
-    from matplotlib import __version__
-
-    return png_bytes(np.asarray(canvas.buffer_rgba()), f"matplotlib version{__version__}, https://matplotlib.org/")
-
-
-def png_bytes(rgb: np.ndarray, software: str = "") -> bytes:
-    """An 8-bit RGB image (rows, columns, 3 or 4: an alpha channel is dropped) as PNG, written
-    here: rows unfiltered, deflate at level 3. A figure is mostly flat colour, so this is
-    smaller than Pillow's adaptive filters and 2.5x faster (the figure's opaque background
-    needs no alpha channel either)."""
-    import struct
-    import zlib
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    h, w, _ = rgb.shape
-    rows = np.empty((h, 1 + 3 * w), dtype=np.uint8)  # each row: filter type 0, then its pixels
-    rows[:, 0] = 0
-    rows[:, 1:].reshape(h, w, 3)[...] = rgb[..., :3]  # one copy, also from RGBA (no reshape copy)
-    text = chunk(b"tEXt", b"Software\0" + software.encode("latin-1")) if software else b""
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + text
-            + chunk(b"IDAT", zlib.compress(rows, 3)) + chunk(b"IEND", b""))  # (rows: no bytes copy)
+from .canvas import (_BACKGROUNDS, _KEPT, DPI, LINE_LAYOUTS, MAP_AXES, MAP_COLORBAR, PLOT_AXES,  # noqa: F401
+                     figure, has_background, kept_figure, png_bytes, render_background, save_figure,
+                     save_on_background, warm_up)
 
 
 def label_map(ax, title: str) -> None:
@@ -154,35 +36,54 @@ def finish_map(fig, ax, path: Path, title: str) -> None:
     save_figure(fig, path, tight=False)
 
 
-# A kept map Figure's backgrounds: what does not change between maps of the same extent (the
-# frame, the x and y ticks and labels, the colour bar's frame), rendered once per process and
-# extent; the reference maps, drawn during the solve, leave them for the last level's maps.
-_BACKGROUNDS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
 def _save_kept_map(fig, ax, cax, path: Path, title: str) -> None:
-    """Label the map and write it atomically: its background (see _BACKGROUNDS) restored, or
-    rendered if this extent is new, then the data, the title and the colour bar's ticks on it."""
+    """Label the map and write it atomically on its background: the frame, the x and y ticks
+    and labels and the colour bar's frame, rendered once per process and extent (the
+    reference maps, drawn during the solve, leave them for the last level's maps); the data,
+    the title and the colour bar's ticks drawn on it."""
     label_map(ax, title)
-    # drawn on the background in zorder, as a full draw would: the frames after the data (which
-    # would cover half their lines' width), the legend after the frames
+    # in zorder, as a full draw would: the frames after the data (which would cover half their
+    # lines' width), the legend after the frames
     dynamic = [*ax.collections, *ax.lines, *ax.spines.values(), ax.title, *([ax.legend_] if ax.legend_ else [])]
     bar = [*cax.collections, *cax.spines.values(), cax.yaxis]
-    for artist in dynamic + bar:
-        artist.set_animated(True)  # left out of canvas.draw(): the background
-    canvas = fig.canvas
     key = (ax.get_xlim(), ax.get_ylim())  # (autoscaled to the data here)
     ax.apply_aspect()  # the axes' box for these limits, as a draw would set it
-    backgrounds = _BACKGROUNDS.setdefault(fig, {})
-    if key in backgrounds:
-        canvas.restore_region(backgrounds[key])
-    else:
-        canvas.draw()
-        backgrounds[key] = canvas.copy_from_bbox(fig.bbox)
-    for axes, artists in ((ax, dynamic), (cax, bar)):
-        for artist in sorted(artists, key=lambda a: a.get_zorder()):
-            axes.draw_artist(artist)
-    atomic_write_bytes(path, _png_of_canvas(canvas))
+    save_on_background(fig, key, [(ax, dynamic), (cax, bar)], path)
+
+
+LIMIT_STEP = 1.04  # the ratio between successive rounded extents of a plot's axis
+
+
+def rounded_limits(lo: float, hi: float) -> tuple[float, float]:
+    """Axis limits for data in [lo, hi]: an extent rounded up to a power of LIMIT_STEP, at
+    least 6 % over the data's, from 3 % of it below lo. Data within 4 % of each other get the
+    same limits, so that a background rendered from a prediction of the data serves the data
+    (the ticks are matplotlib's own, within the limits)."""
+    span = hi - lo if hi > lo else 1.0
+    extent = LIMIT_STEP ** np.ceil(np.log(1.06 * span) / np.log(LIMIT_STEP))
+    return float(lo - 0.03 * extent), float(lo + 0.97 * extent)
+
+
+def _iop_apex_frame(title: str, apex_mm, iop_mmHg):
+    """The kept IOP-apex Figure labelled, with the rounded limits of the data (from the
+    origin): (fig, ax, its background's key)."""
+    apex, iop = np.r_[0.0, apex_mm], np.r_[0.0, iop_mmHg]
+    fig, ax = kept_figure("iop_apex")
+    limits = rounded_limits(apex.min(), apex.max()), rounded_limits(iop.min(), iop.max())
+    ax.set_xlim(limits[0])
+    ax.set_ylim(limits[1])
+    ax.set_xlabel("apex displacement (mm)")
+    ax.set_ylabel("IOP (mmHg)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    return fig, ax, (*limits, title)
+
+
+def prepare_iop_apex(title: str, apex_mm, iop_mmHg) -> None:
+    """Render the IOP-apex plot's background for the data predicted (to no file): the plot
+    worker does it during the last level, so that the plot of it is drawn on its background."""
+    fig, ax, key = _iop_apex_frame(title, apex_mm, iop_mmHg)
+    render_background(fig, key, [(ax, list(ax.spines.values()))])
 
 
 def plot_iop_apex(path: Path, steps: list[dict], title: str, limit_points=()) -> None:
@@ -192,7 +93,8 @@ def plot_iop_apex(path: Path, steps: list[dict], title: str, limit_points=()) ->
     iop = np.array([0.0] + [s["iop_mmHg"] for s in steps])
     apex = np.array([0.0] + [s["apex_displacement_mm"] for s in steps])
     unstable = np.array([False] + [s.get("stable") is False for s in steps])
-    fig, ax = kept_figure("iop_apex")
+    points = [(p["apex_displacement_mm"], p["iop_mmHg"]) for p in limit_points]
+    fig, ax, key = _iop_apex_frame(title, [*apex, *(a for a, _ in points)], [*iop, *(p for _, p in points)])
     if unstable.any():
         for k in range(1, len(iop)):  # a segment is dashed where it ends on an unstable point
             ax.plot(apex[k - 1:k + 1], iop[k - 1:k + 1], "--" if unstable[k] else "-", color="tab:blue")
@@ -200,18 +102,14 @@ def plot_iop_apex(path: Path, steps: list[dict], title: str, limit_points=()) ->
         ax.plot(apex[unstable], iop[unstable], "o", mfc="none", color="tab:blue", ms=4, label="unstable")
     else:
         ax.plot(apex, iop, "o-")
-    for point in limit_points:
-        ax.plot(point["apex_displacement_mm"], point["iop_mmHg"], "rx", ms=9, mew=2,
-                label="limit point" if point is limit_points[0] else None)
-        ax.annotate(f"{point['iop_mmHg']:.2f} mmHg", (point["apex_displacement_mm"], point["iop_mmHg"]),
-                    textcoords="offset points", xytext=(-8, 8), ha="right", fontsize=8, color="tab:red")
-    if unstable.any() or len(limit_points):
+    for k, (a, p) in enumerate(points):
+        ax.plot(a, p, "rx", ms=9, mew=2, label="limit point" if k == 0 else None)
+        ax.annotate(f"{p:.2f} mmHg", (a, p), textcoords="offset points", xytext=(-8, 8), ha="right",
+                    fontsize=8, color="tab:red")
+    if unstable.any() or points:
         ax.legend(loc="lower right", fontsize=8)
-    ax.set_xlabel("apex displacement (mm)")
-    ax.set_ylabel("IOP (mmHg)")
-    ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3)
-    save_figure(fig, path, tight=False)
+    dynamic = [*ax.lines, *ax.texts, *ax.spines.values(), *([ax.legend_] if ax.legend_ else [])]
+    save_on_background(fig, key, [(ax, dynamic)], path)
 
 
 def si_section(grid, displacement: np.ndarray | None):
@@ -231,18 +129,64 @@ def si_section(grid, displacement: np.ndarray | None):
     return lines
 
 
-def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float) -> None:
+def _bounds(lines) -> np.ndarray:
+    """[[y min, z min], [y max, z max]] of section lines."""
+    points = np.concatenate([np.column_stack(line) for line in lines.values()])
+    return np.array([points.min(axis=0), points.max(axis=0)])
+
+
+def _equal_scale_limits(ax, box) -> np.ndarray:
+    """Limits [[x0, y0], [x1, y1]] that hold `box` ([[y min, z min], [y max, z max]] of the
+    section, padded 5 %) at the same scale on both axes of `ax`'s fixed rectangle: the shorter
+    side widened about its centre (what equal aspect with adjustable data limits does, here
+    with no warning that both limits are set)."""
+    pad = 0.05 * (box[1, 0] - box[0, 0])
+    lo, hi = box[0] - pad, box[1] + pad
+    width, height = ax.get_position().size * ax.figure.get_size_inches()
+    span = np.maximum(hi - lo, (hi - lo)[::-1] * np.array([width / height, height / width]))
+    centre = 0.5 * (lo + hi)
+    return np.array([centre - 0.5 * span, centre + 0.5 * span])
+
+
+def _si_frame(grid, deformed=None):
+    """The kept SI-section Figure labelled, with the reference section (dashed) and limits
+    from it at equal scale, widened where the `deformed` lines would leave them: (fig, ax, its
+    background's key)."""
     fig, ax = kept_figure("si_profile")
-    for label, disp, style in (("reference", None, "--"), (f"{iop_mmHg:g} mmHg", displacement, "-")):
-        for name, (y, z) in si_section(grid, disp).items():
-            ax.plot(y, z, style, color="k" if disp is None else "tab:red", lw=1,
-                    label=label if name == "anterior" else None)
+    reference = si_section(grid, None)
+    for name, (y, z) in reference.items():
+        ax.plot(y, z, "--", color="k", lw=1, label="reference" if name == "anterior" else None)
     ax.set_xlabel("y, superior-inferior (mm)")
     ax.set_ylabel("z (mm)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="lower center")
     ax.set_title("SI meridian section")
-    save_figure(fig, path, tight=False)
+    box = _bounds(reference)
+    limits = _equal_scale_limits(ax, box)
+    if deformed is not None:
+        shown = _bounds(deformed)
+        if np.any(shown[0] < limits[0]) or np.any(shown[1] > limits[1]):
+            limits = _equal_scale_limits(ax, np.array([np.minimum(box[0], shown[0]), np.maximum(box[1], shown[1])]))
+    ax.set_xlim(limits[:, 0])
+    ax.set_ylim(limits[:, 1])
+    lines = np.concatenate([np.ravel(line) for line in reference.values()])
+    return fig, ax, (tuple(limits.ravel()), hash(lines.tobytes()))
+
+
+def prepare_si_profile(grid) -> None:
+    """Render the SI section's background (the frame and the reference section) to no file:
+    the plot worker does it during the solve."""
+    fig, ax, key = _si_frame(grid)
+    render_background(fig, key, [(ax, list(ax.spines.values()))])
+
+
+def plot_si_profile(path: Path, grid, displacement: np.ndarray, iop_mmHg: float) -> None:
+    deformed = si_section(grid, displacement)
+    fig, ax, key = _si_frame(grid, deformed)
+    static = list(ax.lines)
+    for name, (y, z) in deformed.items():
+        ax.plot(y, z, "-", color="tab:red", lw=1, label=f"{iop_mmHg:g} mmHg" if name == "anterior" else None)
+    ax.legend(loc="lower center")
+    dynamic = [line for line in ax.lines if line not in static] + [*ax.spines.values(), ax.legend_]
+    save_on_background(fig, key, [(ax, dynamic)], path)
 
 
 def _colorbar(cax, contours, label: str) -> None:
@@ -295,7 +239,7 @@ def plot_thickness_map(path, pachymetry, title: str,
 
 
 def plot_fit(path: Path, data, result) -> None:
-    fig, ax = figure((5, 4), _PLOT_AXES)
+    fig, ax = figure((5, 4), PLOT_AXES)
     if data.sd_mm is not None:
         ax.errorbar(data.apex_mm, data.iop_mmHg, xerr=data.sd_mm, fmt="o", label="data")
     else:
@@ -382,9 +326,9 @@ def plot_difference_map(path: Path, x_mm, y_mm, values, title: str, label: str, 
     span = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 0.0
     span = span if span > 0 else 1.0
     levels = np.linspace(-span, span, 21)
-    fig, ax = figure((5.5, 4.6), _MAP_AXES)
+    fig, ax = figure((5.5, 4.6), MAP_AXES)
     cs = ax.contourf(x_mm, y_mm, v, levels=levels, cmap="RdBu_r", extend="neither")
-    fig.colorbar(cs, cax=fig.add_axes(_MAP_COLORBAR), label=label)
+    fig.colorbar(cs, cax=fig.add_axes(MAP_COLORBAR), label=label)
     if marker is not None:
         ax.plot(*marker, "k+", ms=12, mew=2)
     finish_map(fig, ax, path, title)

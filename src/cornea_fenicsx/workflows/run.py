@@ -149,6 +149,7 @@ class Job:
             if self.rank0 and scene.output.clinical:  # needs no solve: computed and drawn during it
                 self._reference = self._clinical_state(None, "reference")
             if self.plotter is not None:
+                self._prepare_lines([("prepare_si_profile", (self._shown_grid(),), 1.0)])
                 self.plotter.warm_up()  # the layouts the reference maps did not draw
             self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
         method = scene.solver.method
@@ -240,6 +241,8 @@ class Job:
                 self.steps[-1]["clinical"] = clinical_snapshot(grid, shown, self._reference_state, True)
             if self.path is None and len(self.steps) == self._n_levels:
                 self._submit_final_figures()  # before the fields: the run waits for them at its end
+            elif self.path is None and self.progression is None and len(self.steps) == self._n_levels - 1:
+                self._prepare_iop_apex()
         self.fields.write(rec.iop_mmHg, disp)
         path_state = self.path.restart_state() if self.path is not None else {}  # (collective)
         if self.rank0:
@@ -278,6 +281,10 @@ class Job:
         if not self.mirrored:
             return part, displacements
         return self._whole_grid(), mirror_vectors(part, displacements)
+
+    def _shown_grid(self):
+        """The grid the figures show: the whole cornea's when mirrored, else the part solved."""
+        return self._whole_grid() if self.mirrored else self.model.cmesh.grid
 
     def _whole_grid(self):
         if self._whole is None:  # built once: every level rewrites the tables
@@ -364,13 +371,44 @@ class Job:
             plotter.submit_batch(lines)
         self._final = grid, final, final_state
 
+    def _curve_title(self, grid) -> str:
+        return f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, N_L={grid.params.n_layers}"
+
+    def _prepare_lines(self, jobs: list) -> None:
+        """Render backgrounds of the last level's line plots (`plots.prepare_*` jobs) in the
+        process that will draw them (the worker's partner, else the worker), while the model is
+        solved; nothing without a worker, which would draw them in line at the same cost."""
+        if self.plotter is None or not self.plotter.in_background:
+            return
+        if self.drawing >= 2:
+            self.plotter.submit_beside(jobs)
+        else:
+            self.plotter.submit_batch(jobs)
+
+    def _prepare_iop_apex(self) -> None:
+        """At the level before the last of a load ramp: the IOP-apex plot's background for the
+        last level's apex extrapolated along the secant of the last two levels, then 1 % either
+        side of it (its limits are rounded in steps of 4 %: the prediction's background, and
+        the next one's if the prediction lies near a step; dropped once the last level's
+        figures wait, `plot_server.optional`)."""
+        steps = self.steps
+        p_last = self.scene.loading.levels()[-1]
+        (a0, p0), (a1, p1) = [(0.0, 0.0), *[(s["apex_displacement_mm"], s["iop_mmHg"]) for s in steps]][-2:]
+        predicted = a1 + (a1 - a0) * (p_last - p1) / (p1 - p0) if p1 != p0 else a1
+        apex, iop = [s["apex_displacement_mm"] for s in steps], [s["iop_mmHg"] for s in steps] + [p_last]
+        title = self._curve_title(self._shown_grid())
+        self._prepare_lines([("prepare_iop_apex", (title, apex + [predicted * f], iop), 0.5) for f in (1.0, 0.99, 1.01)])
+
     def _line_jobs(self, grid, final) -> list:
         """The plot jobs of the last level's line plots (IOP-apex, the SI profile, a damage
         progression)."""
-        title = f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, N_L={grid.params.n_layers}"
+        title = self._curve_title(grid)
+        prepared = self.path is None and self.progression is None  # (`_prepare_iop_apex`)
         jobs = [("plot_iop_apex", (self.outdir / "iop_apex.png", list(self.steps), title,
-                                   self.path.limit_points if self.path is not None else []), 1.0),
-                ("plot_si_profile", (self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"]), 1.0)]
+                                   self.path.limit_points if self.path is not None else []),
+                 self._PREPARED_IOP_APEX_COST if prepared else 1.0),
+                ("plot_si_profile", (self.outdir / "si_profile.png", grid, final, self.steps[-1]["iop_mmHg"]),
+                 self._PREPARED_SI_COST)]
         if self.progression is not None:
             jobs.append(("plot_progression", (self.outdir / "progression.png", list(self.steps)), 1.5))
         return jobs
@@ -384,7 +422,7 @@ class Job:
         `displacement` (None: the reference), pending: the plot worker computes it and then
         draws its maps (and the last level's line plots `lines`, if not already drawn beside
         it); without a worker it is computed here."""
-        grid = self._whole_grid() if self.mirrored else self.model.cmesh.grid
+        grid = self._shown_grid()
         if self.plotter is None:
             from ..analysis.clinical import state_or_error
 
@@ -399,10 +437,12 @@ class Job:
                                     parallel=max(1, self.drawing - beside), beside=next_to,
                                     overlap=displacement is not None)
 
-    # a figure's drawing time relative to a line plot's (~45 ms here, on a kept layout): the two
-    # power maps (one job: they share the surface's derivatives), the pachymetry map, and the
-    # clinical state the worker computes first
+    # a figure's drawing time relative to a line plot's full draw (~45 ms here, on a kept
+    # layout): the two power maps (one job: they share the surface's derivatives; split, each
+    # would sample it, and two processes finish no sooner), the pachymetry map, the clinical
+    # state the worker computes first, and the line plots on their prepared backgrounds
     _POWER_MAPS_COST, _PACHYMETRY_COST, _STATE_COST = 2.0, 0.85, 0.45
+    _PREPARED_IOP_APEX_COST, _PREPARED_SI_COST = 0.3, 0.45
 
     def _map_jobs(self, label: str, lines_cost: float | None = None) -> tuple[list, list]:
         """(the worker's jobs, the jobs beside it) that draw a clinical state's maps. The
