@@ -30,3 +30,7 @@ def test_npz_streamed_to_its_file_reads_back_exactly(tmp_path, compress):
     np.testing.assert_array_equal(data["node_grid_index"], index)
     assert str(data["solved_part"]) == "quarter"
     assert [p.name for p in tmp_path.iterdir()] == ["s.npz"]
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "s.npz") as archive:  # deflated only when asked
+        assert {m.compress_type for m in archive.infolist()} == {zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED}
