@@ -249,3 +249,37 @@ def test_a_cornea_run_starts_its_worker_first_and_a_run_without_figures_stops_it
     assert plotter._worker.process is process  # taken over, not started again
     plotter.close()
     assert process.returncode == 0
+
+
+@pytest.mark.serial
+def test_truss_files_written_beside_the_run_are_the_ones_written_in_line(tmp_path):
+    """(`FieldWriter` beside a plot worker: its partner writes the levels' truss files in order,
+    then moves the folder)"""
+    from unit.test_plots import BULGE, GRID
+
+    from cornea_fenicsx.geometry.biconic import CorneaGeometry
+    from cornea_fenicsx.microstructure.trusswork import build_trusswork
+    from cornea_fenicsx.results import truss_series
+    from cornea_fenicsx.results.mirror import mirror_vectors, whole_grid
+
+    whole, trusswork = whole_grid(CorneaGeometry(), GRID), build_trusswork(GRID)
+    rng = np.random.default_rng(2)
+    levels = [(f"trusses_{k:03d}.vtu", mirror_vectors(GRID, (k + 1) * BULGE), *rng.random((2, len(trusswork.kind))))
+              for k in range(3)]
+    plotter = Plotter(partner=True)
+
+    def inline(jobs):
+        for function, args, _ in jobs:
+            getattr(truss_series, function.split(":")[1])(*args)
+
+    for where, run in (("inline", inline), ("beside", plotter.submit_beside)):
+        folder = tmp_path / where / ".fields.tmp"
+        folder.mkdir(parents=True)
+        for k, (name, *state) in enumerate(levels):
+            setup = (GRID, trusswork, whole) if k == 0 else None
+            run([("results.truss_series:write_level", (folder, name, *state, setup), 0.1)])
+        run([("results.truss_series:move_fields", (folder, tmp_path / where / "fields"), 0.0)])
+    plotter.close()
+    for name, *_ in levels:
+        assert (tmp_path / "beside" / "fields" / name).read_bytes() == (tmp_path / "inline" / "fields" / name).read_bytes()
+    assert sorted(p.name for p in (tmp_path / "beside").iterdir()) == ["fields"]

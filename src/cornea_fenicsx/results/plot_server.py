@@ -41,11 +41,15 @@ def with_value(jobs: list, value) -> list:
 
 
 def draw(function: str, args) -> None:
-    """plots.function(*args)."""
+    """plots.function(*args), or function "module:name" of the package: a result file written
+    beside the figures (e.g. "results.truss_series:write_level")."""
     from . import plots
 
     if any(a is RESULT for a in args):  # (a figure would take the marker for its data)
         raise RuntimeError(f"{function}: RESULT stands for a value only in the jobs of Plotter.compute")
+    if ":" in function:
+        compute(function, args)
+        return
     getattr(plots, function)(*args)
 
 

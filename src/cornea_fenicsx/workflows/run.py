@@ -151,7 +151,7 @@ class Job:
             if self.plotter is not None:
                 self._prepare_lines([("prepare_si_profile", (self._shown_grid(),), 1.0)])
                 self.plotter.warm_up()  # the layouts the reference maps did not draw
-            self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole)
+            self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole, beside=self._in_order_beside())
         method = scene.solver.method
         progress = Progress(None if method == "arc-length" else len(levels), self.rank0 and not self.quiet)
         unit = {"newton": "Newton it.", "dynamic-relaxation": "DR it.", "arc-length": "corrector it."}[method]
@@ -374,16 +374,20 @@ class Job:
     def _curve_title(self, grid) -> str:
         return f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, N_L={grid.params.n_layers}"
 
+    def _in_order_beside(self):
+        """On rank 0 with a plot worker: a callable that runs (function, args, cost) jobs in
+        order in the process that draws the last level's line plots (the worker's partner,
+        else the worker); else None."""
+        if not self.rank0 or self.plotter is None or not self.plotter.in_background:
+            return None
+        return self.plotter.submit_beside if self.drawing >= 2 else self.plotter.submit_batch
+
     def _prepare_lines(self, jobs: list) -> None:
         """Render backgrounds of the last level's line plots (`plots.prepare_*` jobs) in the
-        process that will draw them (the worker's partner, else the worker), while the model is
-        solved; nothing without a worker, which would draw them in line at the same cost."""
-        if self.plotter is None or not self.plotter.in_background:
-            return
-        if self.drawing >= 2:
-            self.plotter.submit_beside(jobs)
-        else:
-            self.plotter.submit_batch(jobs)
+        process that will draw them, while the model is solved; nothing without a worker,
+        which would draw them in line at the same cost."""
+        if (submit := self._in_order_beside()) is not None:
+            submit(jobs)
 
     def _prepare_iop_apex(self) -> None:
         """At the level before the last of a load ramp: the IOP-apex plot's background for the
