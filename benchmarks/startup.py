@@ -55,7 +55,10 @@ def timed_run(scene: Path, extra: list[str], outdir: Path, tree: Path | None = N
     """One run, timed from outside; of the current tree, or of the worktree `tree` (wall only)."""
     cmd, env = [str(CORNEA)], None
     if tree is not None:
-        cmd = [sys.executable, "-c", "import sys; from cornea_fenicsx.cli import main; sys.exit(main())"]
+        # named as the console script, so that the package starts its plot worker first as
+        # `cornea run` does (plot_process.prestart)
+        cmd = [sys.executable, "-c", "import sys; sys.argv[0] = 'cornea'; from cornea_fenicsx.cli import main; "
+               "sys.exit(main())"]
         env = {**os.environ, "PYTHONPATH": str(tree / "src")}
         scene = tree / scene.relative_to(ROOT)
     t0 = time.perf_counter()

@@ -2,10 +2,10 @@
 force of every truss shown (mirrored onto the whole cornea's trusswork for a reduced model).
 
 `FieldWriter` (results/fields.py) gathers each level's truss state and hands it here: in line,
-or, beside a run with a plot worker, as jobs "results.truss_series:write_level" that one
-drawing process runs in order (the worker's partner); that process then also moves the
-finished fields folder to DIR/fields (`move_fields`). The run's own process, whose time is
-the solve's, then keeps only the gathering; this module is pure numpy."""
+or, beside a run with a plot worker, as jobs "results.truss_series:write_level" that the
+worker runs in order; it then also moves the finished fields folder to DIR/fields
+(`move_fields`). The run's own process, whose time is the solve's, then keeps only the
+gathering; this module is pure numpy."""
 
 from __future__ import annotations
 

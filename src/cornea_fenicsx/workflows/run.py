@@ -151,7 +151,9 @@ class Job:
             if self.plotter is not None:
                 self._prepare_lines([("prepare_si_profile", (self._shown_grid(),), 1.0)])
                 self.plotter.warm_up()  # the layouts the reference maps did not draw
-            self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole, beside=self._in_order_beside())
+            # (the truss files in the worker, in order: its partner, which draws the line plots,
+            # stays free to render their backgrounds)
+            self.fields = FieldWriter(model, self.outdir, scene.output.fields, whole, beside=self._submitter(False))
         method = scene.solver.method
         progress = Progress(None if method == "arc-length" else len(levels), self.rank0 and not self.quiet)
         unit = {"newton": "Newton it.", "dynamic-relaxation": "DR it.", "arc-length": "corrector it."}[method]
@@ -374,19 +376,19 @@ class Job:
     def _curve_title(self, grid) -> str:
         return f"{self.scene.model.kind}, N_M={grid.params.n_meridian}, N_L={grid.params.n_layers}"
 
-    def _in_order_beside(self):
+    def _submitter(self, lines: bool):
         """On rank 0 with a plot worker: a callable that runs (function, args, cost) jobs in
-        order in the process that draws the last level's line plots (the worker's partner,
-        else the worker); else None."""
+        order in one drawing process: with `lines`, the one that draws the last level's line
+        plots (the worker's partner, else the worker), else the worker; None without one."""
         if not self.rank0 or self.plotter is None or not self.plotter.in_background:
             return None
-        return self.plotter.submit_beside if self.drawing >= 2 else self.plotter.submit_batch
+        return self.plotter.submit_beside if lines and self.drawing >= 2 else self.plotter.submit_batch
 
     def _prepare_lines(self, jobs: list) -> None:
         """Render backgrounds of the last level's line plots (`plots.prepare_*` jobs) in the
         process that will draw them, while the model is solved; nothing without a worker,
         which would draw them in line at the same cost."""
-        if (submit := self._in_order_beside()) is not None:
+        if (submit := self._submitter(True)) is not None:
             submit(jobs)
 
     def _prepare_iop_apex(self) -> None:
