@@ -13,7 +13,10 @@ interleaved, and takes the median of each:
   outputs_s    in the run: per-level files and fields, the clinical report, the last
                figures waited for (the plot workers draw the rest beside the solve)
   outputs_share  (wall_on - wall_off) / wall_on: what the outputs cost the user, contention
-               of the plot workers with the solve included; the issue's measure
+               of the plot workers with the solve included; the issue's measure. The median
+               over the repeats of each pair's share (the two runs back to back, so that a
+               slow spell of the machine, which changes a run's wall time by more than the
+               outputs cost, hits both alike), with its quartiles (outputs_share_q1, _q3)
 
 plus `cornea check SCENE` (imports and validation only). Writes benchmarks/out/startup.csv
 and docs/figures/startup.png (stacked bars).
@@ -96,11 +99,14 @@ def compare(rev: str, cases: list[str], repeats: int) -> list[dict]:
                 walls[(label, "on")].append(timed_run(scene, extra, OUT / "startup-cmp", t)["wall_s"])
                 walls[(label, "off")].append(timed_run(scene, extra + OFF, OUT / "startup-cmp", t)["wall_s"])
         med = {k: statistics.median(v) for k, v in walls.items()}
-        rows.append({"case": case, "rev": rev, **{f"{a}_{b}_s": med[(a, b)] for a, b in med},
+        shares = {f"{label}_outputs_share": statistics.median(  # (paired, as `measure`)
+            1.0 - off / on for on, off in zip(walls[(label, "on")], walls[(label, "off")])) for label in ("before", "now")}
+        rows.append({"case": case, "rev": rev, **{f"{a}_{b}_s": med[(a, b)] for a, b in med}, **shares,
                      "speed_up_on": med[("before", "on")] / med[("now", "on")]})
         r = rows[-1]
-        print(f"{case:12s} before {r['before_on_s']:.2f} s (outputs off {r['before_off_s']:.2f}), "
-              f"now {r['now_on_s']:.2f} s (off {r['now_off_s']:.2f}): {r['speed_up_on']:.2f}x")
+        print(f"{case:12s} before {r['before_on_s']:.2f} s (outputs off {r['before_off_s']:.2f}, outputs "
+              f"{100 * r['before_outputs_share']:.0f} %), now {r['now_on_s']:.2f} s (off {r['now_off_s']:.2f}, "
+              f"{100 * r['now_outputs_share']:.0f} %): {r['speed_up_on']:.2f}x")
     return rows
 
 
@@ -122,8 +128,10 @@ def measure(case: str, repeats: int) -> list[dict]:
         runs["on"].append(timed_run(scene, extra, OUT / f"startup-{case}-on"))
         runs["off"].append(timed_run(scene, extra + OFF, OUT / f"startup-{case}-off"))
     on, off = median_row(runs["on"]), median_row(runs["off"])
-    share = (on["wall_s"] - off["wall_s"]) / on["wall_s"]
-    return [{"case": case, "outputs": label, **row, "outputs_share": share if label == "on" else 0.0,
+    pairs = [1.0 - b["wall_s"] / a["wall_s"] for a, b in zip(runs["on"], runs["off"])]
+    q1, _, q3 = statistics.quantiles(pairs, n=4) if len(pairs) > 1 else (pairs * 3)
+    share = {"outputs_share": statistics.median(pairs), "outputs_share_q1": q1, "outputs_share_q3": q3}
+    return [{"case": case, "outputs": label, **row, **(share if label == "on" else dict.fromkeys(share, 0.0)),
              "repeats": repeats} for label, row in (("on", on), ("off", off))]
 
 
@@ -169,11 +177,14 @@ def main(argv=None) -> int:
         for r in rows[-2:]:
             print(f"{r['case']:12s} outputs {r['outputs']:3s}: wall {r['wall_s']:.2f} s = "
                   + " + ".join(f"{p[:-2]} {r[p]:.2f}" for p in PARTS)
-                  + (f"; outputs {100 * r['outputs_share']:.0f} % of the wall time" if r["outputs"] == "on" else ""))
+                  + (f"; outputs {100 * r['outputs_share']:.0f} % of the wall time (quartiles "
+                     f"{100 * r['outputs_share_q1']:.0f}-{100 * r['outputs_share_q3']:.0f} %)"
+                     if r["outputs"] == "on" else ""))
     check = statistics.median(check_wall(CASES["healthy"][0]) for _ in range(args.repeats))
     print(f"cornea check (imports, validation): {check:.2f} s")
     rows.append({"case": "check", "outputs": "-", "wall_s": check, "start_up_s": check,
-                 **{p: 0.0 for p in PARTS[1:]}, "outputs_share": 0.0, "repeats": args.repeats})
+                 **{p: 0.0 for p in PARTS[1:]}, "outputs_share": 0.0, "outputs_share_q1": 0.0,
+                 "outputs_share_q3": 0.0, "repeats": args.repeats})
     with open(OUT / "startup.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
