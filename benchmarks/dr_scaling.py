@@ -97,8 +97,13 @@ def run_case(scene_name, scene, method, n_m, n_l, extra):
 
 
 def plot(path: Path, rows: list[dict]) -> None:
-    """Wall time and iterations per sub-step against dofs, one level to 15 mmHg."""
+    """Wall time and iterations per sub-step against dofs, one level to 15 mmHg; the figure is
+    left as it is when the CSV holds no such row (e.g. after `--only keratoconus`)."""
     from matplotlib.figure import Figure
+
+    if not any(r["scene"] == "healthy-1level" and r["status"] == "ok" for r in rows):
+        print(f"no one-level rows in the CSV: {path} left as it is")
+        return
 
     fig = Figure(figsize=(10, 4), layout="constrained")
     ax_t, ax_i = fig.subplots(1, 2)
@@ -121,7 +126,8 @@ def plot(path: Path, rows: list[dict]) -> None:
     for ax in (ax_t, ax_i):
         ax.xaxis.set_minor_formatter(NullFormatter())  # the minor labels overlap
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=110)
     tmp.replace(path)
