@@ -101,10 +101,6 @@ def render_background(fig, key, layers) -> None:
         backgrounds[key] = fig.canvas.copy_from_bbox(fig.bbox)
 
 
-def has_background(fig, key) -> bool:
-    return key in _BACKGROUNDS.get(fig, {})
-
-
 def save_on_background(fig, key, layers, path: Path) -> None:
     """Write the kept Figure atomically: its background for `key` (`render_background`, which
     renders it if it is new), then the `layers`' artists on it, each axes' in zorder, as a full

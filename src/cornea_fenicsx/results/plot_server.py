@@ -189,9 +189,8 @@ def _partner_loop(fd: int, worker_end: int) -> None:
         parallel, jobs, _ = batch
         if parallel == 0:  # WARM_UP (what run.py draws beside the worker: the line plots)
             plots.warm_up(stop=lambda: _pending(fd), layouts=plots.LINE_LAYOUTS)
-        for function, args, _ in jobs:
-            if not (optional(function) and _pending(fd)):  # (the last level's figures wait)
-                draw(function, args)
+        if jobs:
+            _draw_batch(1, jobs, waiting=lambda: _pending(fd))  # (in this process: one share)
 
 
 class _Results:

@@ -12,9 +12,9 @@ import numpy as np
 
 from ..analysis.clinical import ZONE_MM
 from ..analysis.optics import power_maps
-from .canvas import (_BACKGROUNDS, _KEPT, DPI, LINE_LAYOUTS, MAP_AXES, MAP_COLORBAR, PLOT_AXES,  # noqa: F401
-                     figure, has_background, kept_figure, png_bytes, render_background, save_figure,
-                     save_on_background, warm_up)
+# (_KEPT, LINE_LAYOUTS, png_bytes and warm_up are the plot worker's and the tests' through this module)
+from .canvas import (_KEPT, LINE_LAYOUTS, MAP_AXES, MAP_COLORBAR, PLOT_AXES, figure,  # noqa: F401
+                     kept_figure, png_bytes, render_background, save_figure, save_on_background, warm_up)
 
 
 def label_map(ax, title: str) -> None:
