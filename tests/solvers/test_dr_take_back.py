@@ -8,13 +8,16 @@ import numpy as np
 import pytest
 
 from cornea_fenicsx.solvers.dynamic_relaxation import solver as dr_solver
+from cornea_fenicsx.solvers.dynamic_relaxation import step_length
 from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 from cornea_fenicsx.solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
 
 IOP = 30.0
-OPTIONS = DynamicRelaxationOptions(mass="multigrid", rtol=1e-8)
+# without the strain limit, which keeps these steps short enough not to jump at all
+# (test_dr_step_length.py): here the take-backs are the only guard
+OPTIONS = DynamicRelaxationOptions(mass="multigrid", rtol=1e-8, strain_limit=0.0)
 
 
 def _relax_from_rest(model):
@@ -54,6 +57,7 @@ def test_the_slow_down_ends_with_a_mass_of_the_state_reached(small_model, monkey
     107 against 293)."""
     rebuilt = _relax_from_rest(small_model(n_meridian=26, symmetry="quarter"))
     monkeypatch.setattr(dr_solver, "RECOVERED", 0.0)  # ||R|| never falls below 0: no rebuild
+    monkeypatch.setattr(step_length, "SETTLED", 0.0)  # nor after rule (a)'s stiffenings
     kept = _relax_from_rest(small_model(n_meridian=26, symmetry="quarter"))
     assert rebuilt.converged and kept.converged
     assert rebuilt.extra["take_backs"] >= 1 and kept.extra["take_backs"] >= 1

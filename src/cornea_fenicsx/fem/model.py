@@ -12,6 +12,7 @@ from __future__ import annotations
 import dolfinx
 import dolfinx.fem.petsc as fp
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..constitutive.crosslinking import CrosslinkingParameters
@@ -49,6 +50,7 @@ class CorneaModel(ModelObservables):
         msh = cornea_mesh.mesh
         self.V = dolfinx.fem.functionspace(msh, ("Lagrange", params.degree, (3,)))
         self.u = dolfinx.fem.Function(self.V, name="displacement")
+        self._increment = None  # a displacement increment with ghosts (stretch_increment)
         self.pressure = dolfinx.fem.Constant(msh, 0.0)  # MPa
         self.forms = CorneaForms(cornea_mesh, self.u, self.pressure, materials, params, damage, limbus,
                                  crosslinking)
@@ -141,6 +143,19 @@ class CorneaModel(ModelObservables):
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         x.copy(self.u.x.petsc_vec)
         self.u.x.scatter_forward()
+
+    def stretch_increment(self, x: PETSc.Vec, dx: PETSc.Vec) -> float:
+        """The largest change |λ(x + dx) − λ(x)| of any truss's stretch (collective; 0 without
+        trusses). DR shortens a step that would change it by more than its `strain_limit`."""
+        local = 0.0
+        if self.trusses is not None:
+            self.set_state(x)
+            if self._increment is None:
+                self._increment = dolfinx.fem.Function(self.V)
+            dx.copy(self._increment.x.petsc_vec)
+            self._increment.x.scatter_forward()
+            local = self.trusses.largest_stretch_change(self.u.x.array, self._increment.x.array)
+        return self.comm.allreduce(local, op=MPI.MAX)
 
     def residual(self, x, b) -> None:
         """b = R(x) = internal - external forces; Dirichlet rows hold x - g.

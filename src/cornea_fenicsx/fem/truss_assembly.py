@@ -149,6 +149,21 @@ class TrussAssembler:
             b_local += np.bincount(self._flat_b[3 * start:3 * stop], weights=t_b, minlength=m)
             b_local -= np.bincount(self._flat_a[3 * start:3 * stop], weights=t_b, minlength=m)
 
+    def largest_stretch_change(self, u_local: np.ndarray, du_local: np.ndarray) -> float:
+        """max |λ(u + du) − λ(u)| over this rank's trusses (local ghosted arrays; 0 without
+        any), RESIDUAL_CHUNK trusses at a time. Non-finite where du is."""
+        worst = 0.0
+        for start in range(0, len(self.L), RESIDUAL_CHUNK):
+            stop = min(start + RESIDUAL_CHUNK, len(self.L))
+            d = self._edges(u_local, start, stop)
+            step = (np.take(du_local, self._flat_b[3 * start:3 * stop])
+                    - np.take(du_local, self._flat_a[3 * start:3 * stop])).reshape(-1, 3)
+            before = np.sqrt(np.einsum("ij,ij->i", d, d))
+            d += step
+            change = np.abs(np.sqrt(np.einsum("ij,ij->i", d, d)) - before) / self.L[start:stop]
+            worst = max(worst, float(change.max()))
+        return worst
+
     def add_tangent_action(self, y_local: np.ndarray, u_local: np.ndarray, w_local: np.ndarray) -> None:
         """y += K_t(u) w without the 6x6 blocks (local ghosted arrays; the caller reverse-scatters
         y and zeroes w on Dirichlet dofs): per truss Kaa Δw = (α − β)(n·Δw) n + β Δw on node b

@@ -21,6 +21,11 @@ STIFFNESS_DAMPING_MULTIGRID = 0.25
 # barely damped (the decay factor tends to 1 there, whatever c), so they need a wider margin:
 # on the healthy ramp safety 1.1 took 3.6x the iterations of 1.25-1.4 (docs/dynamic-relaxation.md)
 SAFETY, SAFETY_STIFFNESS_DAMPED = 1.1, 1.3
+# strain_limit's default for the cycle masses: a fibril's stiffness changes e-fold per ~0.016 of strain (k2 = 4000),
+# so a step changing a stretch by more than a few of those leaves the stiffness the mass was
+# built for; from rest on the keratoconus cone such steps grew ||R|| 1e139-fold in ten
+# iterations (docs/dynamic-relaxation.md, "Step length")
+STRAIN_LIMIT = 0.05
 
 
 def _quoted(choices) -> str:
@@ -79,6 +84,12 @@ class DynamicRelaxationOptions:
                        changed the stiffness); false: start a solve with the previous solve's
                        mass when there is one, relying on the mass_refresh rules (use with
                        "on-growth") to catch stiffening.
+    strain_limit       ≥ 0: the largest change of any truss's stretch one iteration may make
+                       (the model's `stretch_increment`); a longer step is shortened, v and
+                       its momentum scaled down (solver.py, "Step length"). 0: no limit.
+                       None (the default): 0.05 for mass = "multigrid" or "two-grid", whose
+                       steps from rest are as long as Newton's; 0 for the others, whose
+                       steps are short (and whose instability, "cfl", should fail fast).
     damaged_region_solve  for mass = "multigrid": true (the default) makes the V-cycle's
                        finest smoother solve the dofs where the damage field is > 0 exactly
                        (region_smoother.py: the bulk-only cone defeats SOR); no effect
@@ -103,6 +114,7 @@ class DynamicRelaxationOptions:
     cfl_rule: str = "3d"
     stiffness_damping: Optional[float] = None
     damaged_region_solve: bool = True
+    strain_limit: Optional[float] = None
 
     def __post_init__(self):
         require_number(self.time_step, "time_step", "a finite number > 0", 0, lo_open=True)
@@ -136,6 +148,15 @@ class DynamicRelaxationOptions:
                                  'the solver does not scale cannot make room for it)')
         require_bool(self.mass_per_solve, "mass_per_solve")
         require_bool(self.damaged_region_solve, "damaged_region_solve")
+        if self.strain_limit is not None:
+            require_number(self.strain_limit, "strain_limit", "a finite number >= 0 (0: no limit)", 0)
+
+    @property
+    def step_strain_limit(self) -> float:
+        """strain_limit in force: the option, or its default for the mass (0: no limit)."""
+        if self.strain_limit is not None:
+            return float(self.strain_limit)
+        return STRAIN_LIMIT if self.mass in CYCLE_MASSES else 0.0
 
     @property
     def stiffness_damping_auto(self) -> bool:

@@ -80,6 +80,13 @@ below ``RECOVERED`` times its pre-jump value the mass is rebuilt at the state re
 ``MAX_TAKE_BACKS`` per solve, only for a mass scalable in place (the V-cycle's); the evaluation
 counts as an iteration. Measured: docs/dynamic-relaxation.md, "Steps taken back".
 
+Step length
+-----------
+Two guards where the collagen stiffens exponentially (`step_length.py`): a step that would
+change some truss's stretch by more than ``strain_limit`` is shortened (v and p scaled down:
+energy removed, never added), and a mass made heavier by rule (a) is built again at the state
+reached once ‖R‖₂ has fallen ``SETTLED``-fold since (the heavier mass would slow the tail).
+
 Termination
 -----------
 Converged when ‖R‖₂ ≤ max(rtol · ‖F‖₂, atol), Euclidean norms over all dofs, with ‖F‖₂
@@ -106,6 +113,7 @@ from .multigrid_mass import MultigridMass
 from .two_grid_mass import TwoGridMass
 from .options import DynamicRelaxationOptions
 from .state import DRResult, SolveState
+from .step_length import StretchIncrementFn, limit_step, note_stiffening, settled
 from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
 
 # steps taken back (module docstring): a jump no stable transient makes (the first steps from
@@ -137,6 +145,8 @@ class DynamicRelaxation:
     region_dofs      for mass="multigrid": the global indices of this rank's dofs of a soft
                      region the V-cycle solves exactly (`damaged_region_solve`), or None.
     two_grid         for mass="two-grid": the coarse level (`two_grid_mass.TwoGridLevels`).
+    stretch_increment  optional ``stretch_increment(u, du)``: the largest change of a truss's
+                     stretch from u to u + du (collective), for ``options.strain_limit``.
     """
 
     def __init__(self, residual: ResidualFn, tangent: Optional[TangentFn],
@@ -146,7 +156,8 @@ class DynamicRelaxation:
                  tangent_matrix: Optional[PETSc.Mat] = None,
                  mass_blocks: Optional[np.ndarray] = None,
                  near_nullspace: Optional[PETSc.NullSpace] = None,
-                 region_dofs: Optional[np.ndarray] = None, two_grid=None):
+                 region_dofs: Optional[np.ndarray] = None, two_grid=None,
+                 stretch_increment: Optional[StretchIncrementFn] = None):
         if not isinstance(options, DynamicRelaxationOptions):
             raise InputError("options", "a DynamicRelaxationOptions")
         if options.mass == "multigrid":
@@ -161,6 +172,7 @@ class DynamicRelaxation:
             self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm
         self.cfl_mass, self.monitor, self.K = cfl_mass, monitor, tangent_matrix
+        self.stretch_increment = stretch_increment
         # β in force: from the start, or (automatic) once a solve shows over-damping
         self._beta = 0.0 if options.stiffness_damping_auto else options.stiffness_damping_ratio
 
@@ -239,7 +251,7 @@ class DynamicRelaxation:
                         residual_history=s.res_hist, kinetic_energy_history=s.ke_hist,
                         omega_history=s.om_hist, mass_assemblies=s.assemblies,
                         kinetic_resets=s.resets, take_backs=s.take_backs, mass_scale=self._mass.scale,
-                        stiffness_damping=s.beta)
+                        stiffness_damping=s.beta, limited_steps=s.limited)
 
     # -- one iteration ---------------------------------------------------------------------
     def _step(self, s: SolveState) -> None:
@@ -255,6 +267,7 @@ class DynamicRelaxation:
                 return
         else:
             self._damped_step(s)
+        limit_step(s, self.stretch_increment, self.options.step_strain_limit)
         s.u.axpy(s.dt, s.v)
         before = s.rnorm  # ‖R‖₂ where the step started (after a take-back: not res_hist[-1])
         self._evaluate(s, s.ke)
@@ -263,7 +276,7 @@ class DynamicRelaxation:
             return
         if s.beta == 0.0 and self.options.stiffness_damping_auto and s.it % BETA_WINDOW == 0:
             self._switch_on_stiffness_damping(s)
-        if self._recovered(s) or self._refresh_due(s):
+        if self._recovered(s) or settled(s) or self._refresh_due(s):
             self._reassemble_mass(s)
 
     def _jumped(self, s: SolveState, before: float) -> bool:
@@ -344,6 +357,7 @@ class DynamicRelaxation:
             factor = self._mass.stiffen((s.omega * dt) ** 2)
             s.settled_since = s.it
             if factor is not None:  # the same mass, heavier: the momentum scales with it
+                note_stiffening(s)
                 s.p.scale(factor)
                 s.ke *= factor
                 s.acc.scale(1.0 / factor)
@@ -407,6 +421,7 @@ class DynamicRelaxation:
         self._mass.assemble(s.u, s.r)
         s.assemblies += 1
         s.r_ref = s.rnorm
+        s.stiffened_at = None
         if s.restart or not self._mass.momentum(s.v, s.p):
             s.restart = True  # no momentum in the new mass: go on from rest
         else:

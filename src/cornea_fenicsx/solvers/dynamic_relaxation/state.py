@@ -24,6 +24,7 @@ class DRResult:
     take_backs: iterations taken back after a jump of ‖R‖ (solver.py, "Steps taken back").
     mass_scale: the factor c ≤ 1 of mass_scale="lanczos" at the last assembly (1 otherwise).
     stiffness_damping: the β in force at the end (the automatic one may have switched it on).
+    limited_steps: steps shortened by the strain limit (step_length.py).
     """
 
     converged: bool
@@ -38,6 +39,7 @@ class DRResult:
     take_backs: int = 0
     mass_scale: float = 1.0
     stiffness_damping: float = 0.0
+    limited_steps: int = 0
 
     @property
     def omega(self) -> float:
@@ -92,6 +94,8 @@ class SolveState:
     resets: int = 0
     take_backs: int = 0
     recover_below: float = 0.0       # after a take-back: the ‖R‖₂ that ends its slow-down
+    stiffened_at: Optional[float] = None  # ‖R‖₂ at the current mass's first stiffening (rule (a))
+    limited: int = 0                 # steps shortened by the strain limit (step_length.py)
     res_hist: list = field(default_factory=list)
     ke_hist: list = field(default_factory=list)
     om_hist: list = field(default_factory=list)

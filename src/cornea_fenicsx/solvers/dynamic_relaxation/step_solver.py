@@ -46,7 +46,8 @@ class RelaxationStepSolver:
             mass_blocks=model.column_blocks() if options.mass == "block" else None,
             near_nullspace=self._nullspace,
             region_dofs=model.damaged_dofs() if options.mass == "multigrid" else None,
-            two_grid=two_grid)
+            two_grid=two_grid,
+            stretch_increment=model.stretch_increment if options.step_strain_limit > 0 else None)
         self.x = model.create_vector()
         self.entry = model.create_vector()
 
@@ -67,7 +68,7 @@ class RelaxationStepSolver:
         extra = {"residual_history": _thinned(result.residual_history),
                  "kinetic_energy_history": _thinned(result.kinetic_energy_history),
                  "mass_assemblies": result.mass_assemblies, "kinetic_resets": result.kinetic_resets,
-                 "take_backs": result.take_backs,
+                 "take_backs": result.take_backs, "limited_steps": result.limited_steps,
                  "omega": result.omega, "mass_scale": result.mass_scale,
                  "stiffness_damping": result.stiffness_damping, "predicted": predicted}
         return StepResult(result.converged, result.iterations, result.reason,
