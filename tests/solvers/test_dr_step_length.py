@@ -30,9 +30,10 @@ def _local_stretches(model, x):
     return model.trusses.stretch_and_force(model.u.x.array)[0]
 
 
-def test_the_stretch_increment_is_the_largest_change_of_a_truss_stretch(small_model):
+def test_the_limited_fraction_brings_the_largest_stretch_change_to_the_limit(small_model):
     """Against the stretches of x and x + dx computed by the truss assembler itself, on every
-    rank's trusses (the maximum is collective)."""
+    rank's trusses (the maximum is collective): α = limit / max |Δλ| where that exceeds the
+    limit, else 1; and a step too short to matter by its ∞-norm bound is not examined."""
     model = small_model(n_meridian=16, symmetry="quarter")
     rng = np.random.default_rng(7)
     x, dx, moved = model.create_vector(), model.create_vector(), model.create_vector()
@@ -40,20 +41,23 @@ def test_the_stretch_increment_is_the_largest_change_of_a_truss_stretch(small_mo
     dx.setArray(0.002 * rng.standard_normal(dx.getLocalSize()))
     moved.waxpy(1.0, x, dx)
     local = np.max(np.abs(_local_stretches(model, moved) - _local_stretches(model, x)))
-    expected = MPI.COMM_WORLD.allreduce(local, op=MPI.MAX)
-    assert expected > 1e-3  # a change to be measured
-    assert model.stretch_increment(x, dx) == pytest.approx(expected, rel=1e-12)
-    dx.set(0.0)
-    assert model.stretch_increment(x, dx) == 0.0
+    change = MPI.COMM_WORLD.allreduce(local, op=MPI.MAX)
+    assert change > 1e-3  # a change to be measured
+    assert model.stretch_limited_fraction(x, dx, 0.5 * change) == pytest.approx(0.5, rel=1e-12)
+    assert model.stretch_limited_fraction(x, dx, 1.01 * change) == 1.0
+    calls = []
+    model.trusses.largest_stretch_change = lambda *a: calls.append(a) or np.inf
+    dx.scale(1e-6)  # 2 sqrt(3) ||dx||_inf / L_min far below the limit
+    assert model.stretch_limited_fraction(x, dx, 0.5 * change) == 1.0 and not calls
     for v in (x, dx, moved):
         v.destroy()
 
 
-def test_a_model_without_trusses_has_no_stretch_increment(small_model):
+def test_a_model_without_trusses_takes_every_step_whole(small_model):
     model = small_model(n_meridian=8, kind="ecm-only")
     x = model.create_vector()
     x.set(0.1)
-    assert model.stretch_increment(x, x) == 0.0
+    assert model.stretch_limited_fraction(x, x, 1e-6) == 1.0
     x.destroy()
 
 

@@ -50,7 +50,8 @@ class CorneaModel(ModelObservables):
         msh = cornea_mesh.mesh
         self.V = dolfinx.fem.functionspace(msh, ("Lagrange", params.degree, (3,)))
         self.u = dolfinx.fem.Function(self.V, name="displacement")
-        self._increment = None  # a displacement increment with ghosts (stretch_increment)
+        self._increment = None  # a displacement increment with ghosts (stretch_limited_fraction)
+        self._shortest_truss = None  # mm, over all ranks
         self.pressure = dolfinx.fem.Constant(msh, 0.0)  # MPa
         self.forms = CorneaForms(cornea_mesh, self.u, self.pressure, materials, params, damage, limbus,
                                  crosslinking)
@@ -144,18 +145,26 @@ class CorneaModel(ModelObservables):
         x.copy(self.u.x.petsc_vec)
         self.u.x.scatter_forward()
 
-    def stretch_increment(self, x: PETSc.Vec, dx: PETSc.Vec) -> float:
-        """The largest change |λ(x + dx) − λ(x)| of any truss's stretch (collective; 0 without
-        trusses). DR shortens a step that would change it by more than its `strain_limit`."""
-        local = 0.0
-        if self.trusses is not None:
-            self.set_state(x)
-            if self._increment is None:
-                self._increment = dolfinx.fem.Function(self.V)
-            dx.copy(self._increment.x.petsc_vec)
-            self._increment.x.scatter_forward()
-            local = self.trusses.largest_stretch_change(self.u.x.array, self._increment.x.array)
-        return self.comm.allreduce(local, op=MPI.MAX)
+    def stretch_limited_fraction(self, x: PETSc.Vec, dx: PETSc.Vec, limit: float) -> float:
+        """α ≤ 1 such that x + α dx changes no truss's stretch by more than `limit`, to first
+        order: limit / the largest change |λ(x + dx) − λ(x)|, or 1 (also without trusses).
+        Collective. DR shortens its steps by it (`strain_limit`). Most steps are far shorter
+        than the limit: the bound |Δλ| ≤ 2√3 ‖dx‖∞ / L_min then spares the per-truss work."""
+        if self.trusses is None:
+            return 1.0
+        if self._shortest_truss is None:
+            local = float(self.trusses.L.min()) if len(self.trusses.L) else np.inf
+            self._shortest_truss = self.comm.allreduce(local, op=MPI.MIN)
+        if 2.0 * np.sqrt(3.0) * dx.norm(PETSc.NormType.INFINITY) <= limit * self._shortest_truss:
+            return 1.0
+        self.set_state(x)
+        if self._increment is None:
+            self._increment = dolfinx.fem.Function(self.V)
+        dx.copy(self._increment.x.petsc_vec)
+        self._increment.x.scatter_forward()
+        local = self.trusses.largest_stretch_change(self.u.x.array, self._increment.x.array)
+        change = self.comm.allreduce(local, op=MPI.MAX)
+        return limit / change if change > limit else 1.0
 
     def residual(self, x, b) -> None:
         """b = R(x) = internal - external forces; Dirichlet rows hold x - g.

@@ -28,8 +28,9 @@ class Model(Protocol):
     external_force_norm()  ||F_ext||_2 at the current state (the convergence scale of DR)
     rigid_body_modes()   (PETSc NullSpace, storage to keep alive): the near-nullspace of GAMG
     column_blocks()      a global block id per owned dof (the block mass of DR)
-    stretch_increment(x, dx)  the largest change of a truss's stretch from x to x + dx
-                         (collective; 0 without trusses): DR's strain_limit
+    stretch_limited_fraction(x, dx, limit)  α ≤ 1 such that x + α dx changes no truss's
+                         stretch by more than limit (to first order; 1 without trusses;
+                         collective): DR's strain_limit
     damaged_dofs()       global indices of the owned dofs of a soft (damaged) region, maybe
                          none (DR's V-cycle solves them exactly)
     """
@@ -50,4 +51,4 @@ class Model(Protocol):
     def rigid_body_modes(self): ...
     def column_blocks(self) -> np.ndarray: ...
     def damaged_dofs(self) -> np.ndarray: ...
-    def stretch_increment(self, x, dx) -> float: ...
+    def stretch_limited_fraction(self, x, dx, limit: float) -> float: ...

@@ -85,7 +85,7 @@ class DynamicRelaxationOptions:
                        mass when there is one, relying on the mass_refresh rules (use with
                        "on-growth") to catch stiffening.
     strain_limit       ≥ 0: the largest change of any truss's stretch one iteration may make
-                       (the model's `stretch_increment`); a longer step is shortened, v and
+                       (the model's `stretch_limited_fraction`); a longer step is shortened, v and
                        its momentum scaled down (solver.py, "Step length"). 0: no limit.
                        None (the default): 0.05 for mass = "multigrid" or "two-grid", whose
                        steps from rest are as long as Newton's; 0 for the others, whose

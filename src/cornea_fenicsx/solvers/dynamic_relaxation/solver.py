@@ -113,7 +113,7 @@ from .multigrid_mass import MultigridMass
 from .two_grid_mass import TwoGridMass
 from .options import DynamicRelaxationOptions
 from .state import DRResult, SolveState
-from .step_length import StretchIncrementFn, limit_step, note_stiffening, settled
+from .step_length import LimitedFractionFn, limit_step, note_stiffening, settled
 from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
 
 # steps taken back (module docstring): a jump no stable transient makes (the first steps from
@@ -145,8 +145,8 @@ class DynamicRelaxation:
     region_dofs      for mass="multigrid": the global indices of this rank's dofs of a soft
                      region the V-cycle solves exactly (`damaged_region_solve`), or None.
     two_grid         for mass="two-grid": the coarse level (`two_grid_mass.TwoGridLevels`).
-    stretch_increment  optional ``stretch_increment(u, du)``: the largest change of a truss's
-                     stretch from u to u + du (collective), for ``options.strain_limit``.
+    stretch_limited_fraction  optional ``f(u, du, limit)``: α ≤ 1 such that u + α du changes no
+                     truss's stretch by more than limit (collective), for ``options.strain_limit``.
     """
 
     def __init__(self, residual: ResidualFn, tangent: Optional[TangentFn],
@@ -157,7 +157,7 @@ class DynamicRelaxation:
                  mass_blocks: Optional[np.ndarray] = None,
                  near_nullspace: Optional[PETSc.NullSpace] = None,
                  region_dofs: Optional[np.ndarray] = None, two_grid=None,
-                 stretch_increment: Optional[StretchIncrementFn] = None):
+                 stretch_limited_fraction: Optional[LimitedFractionFn] = None):
         if not isinstance(options, DynamicRelaxationOptions):
             raise InputError("options", "a DynamicRelaxationOptions")
         if options.mass == "multigrid":
@@ -172,7 +172,7 @@ class DynamicRelaxation:
             self._mass = FictitiousMass(options, tangent, tangent_matrix, cfl_mass, mass_blocks)
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm
         self.cfl_mass, self.monitor, self.K = cfl_mass, monitor, tangent_matrix
-        self.stretch_increment = stretch_increment
+        self.stretch_limited_fraction = stretch_limited_fraction
         # β in force: from the start, or (automatic) once a solve shows over-damping
         self._beta = 0.0 if options.stiffness_damping_auto else options.stiffness_damping_ratio
 
@@ -267,7 +267,7 @@ class DynamicRelaxation:
                 return
         else:
             self._damped_step(s)
-        limit_step(s, self.stretch_increment, self.options.step_strain_limit)
+        limit_step(s, self.stretch_limited_fraction, self.options.step_strain_limit)
         s.u.axpy(s.dt, s.v)
         before = s.rnorm  # ‖R‖₂ where the step started (after a take-back: not res_hist[-1])
         self._evaluate(s, s.ke)

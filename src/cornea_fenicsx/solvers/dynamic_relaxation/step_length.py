@@ -31,20 +31,19 @@ from .state import SolveState
 # iterations; 1e-3 gave 116 iterations against 1e-2's 110 on the keratoconus demo's first level)
 SETTLED = 1e-2
 
-StretchIncrementFn = Callable[[PETSc.Vec, PETSc.Vec], float]
+LimitedFractionFn = Callable[[PETSc.Vec, PETSc.Vec, float], float]
 
 
-def limit_step(s: SolveState, stretch_increment: Optional[StretchIncrementFn], limit: float) -> None:
+def limit_step(s: SolveState, limited_fraction: Optional[LimitedFractionFn], limit: float) -> None:
     """Scale v^{n+½} (and p, the kinetic energy) so that u + Δt v changes no truss's stretch
     by more than `limit` (0 or no callback: no limit)."""
-    if stretch_increment is None or limit <= 0.0:
+    if limited_fraction is None or limit <= 0.0:
         return
     s.v.copy(s.work)
     s.work.scale(s.dt)
-    change = stretch_increment(s.u, s.work)
-    if not change > limit:  # also a non-finite change: the jump test takes that step back
+    alpha = limited_fraction(s.u, s.work, limit)
+    if not alpha < 1.0:  # also a non-finite step: the jump test takes that step back
         return
-    alpha = limit / change
     s.v.scale(alpha)
     s.p.scale(alpha)
     s.ke *= alpha * alpha

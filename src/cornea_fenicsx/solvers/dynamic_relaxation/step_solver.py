@@ -47,7 +47,8 @@ class RelaxationStepSolver:
             near_nullspace=self._nullspace,
             region_dofs=model.damaged_dofs() if options.mass == "multigrid" else None,
             two_grid=two_grid,
-            stretch_increment=model.stretch_increment if options.step_strain_limit > 0 else None)
+            stretch_limited_fraction=(model.stretch_limited_fraction
+                                      if options.step_strain_limit > 0 else None))
         self.x = model.create_vector()
         self.entry = model.create_vector()
 
