@@ -59,6 +59,9 @@ METHODS = {
                                        "solver.dynamic_relaxation.stiffness_damping=0"],
     "dr-multigrid-stiffness": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                                     "solver.dynamic_relaxation.stiffness_damping=0.25"],
+    # the V-cycle without the strain limit (step_length.py; the take-backs the only guard)
+    "dr-multigrid-no-limit": DR + ['solver.dynamic_relaxation.mass="multigrid"',
+                                   "solver.dynamic_relaxation.strain_limit=0"],
     # the V-cycle without the exact solve of the damaged region (as before it, on keratoconus)
     "dr-multigrid-no-region": DR + ['solver.dynamic_relaxation.mass="multigrid"',
                                     "solver.dynamic_relaxation.damaged_region_solve=false"],

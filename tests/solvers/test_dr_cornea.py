@@ -118,6 +118,25 @@ def test_multigrid_mass_matches_newton(newton_healthy):
         assert safety * BOUND_THETA / 4 * (1 - 1e-12) <= e["mass_scale"] < 1, e
 
 
+def test_the_v_cycle_keeps_its_hierarchy_between_solves(newton_healthy, monkeypatch):
+    """A solve starts with the tangent of its state on the finest level and GAMG's hierarchy of
+    an earlier level, while the tangent's energy along the probe has changed less than 2-fold
+    (multigrid_mass.py): most of the healthy ramp's levels keep it, at no cost in iterations
+    against a full set-up at every level, and the answer is Newton's either way."""
+    runs = {}
+    for reuse in (multigrid_mass.HIERARCHY_REUSE, 1.0):  # 1.0: a full set-up at every level
+        monkeypatch.setattr(multigrid_mass, "HIERARCHY_REUSE", reuse)
+        model = CorneaModel(_mesh(26))
+        solver = _dr(model, mass="multigrid")
+        apex, fields, records = _ramp(model, solver, LEVELS)
+        _assert_agrees(apex, fields, newton_healthy)
+        runs[reuse] = (sum(r.iterations for r in records), solver.dr.fictitious_mass.hierarchy_reuses)
+        solver.close()
+    (kept_its, kept), (full_its, full) = runs.values()
+    assert full == 0 and kept >= len(LEVELS) // 2, runs
+    assert kept_its <= 1.1 * full_its, runs
+
+
 def _beta_counts(newton_healthy, betas):
     """Iterations and the median Rayleigh ω₀Δt of the healthy ramp for each β (None: automatic)."""
     counts, omegas, switched = {}, {}, {}

@@ -117,6 +117,11 @@ class ScaledMass:
         bounds are rigorous)."""
         return False
 
+    def assemble_for_solve(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
+        """The mass a solve starts with: `assemble`'s (the V-cycle mass may keep its
+        hierarchy)."""
+        self.assemble(u, r)
+
     def raise_scale_floor(self, omega_dt_sq: float) -> None:
         """Rule (a) fired with ω²Δt² = omega_dt_sq: ω²·c is a lower bound of λ_max(M₀⁻¹K),
         so keep the next Lanczos scale at or above the c that puts it at the bound."""

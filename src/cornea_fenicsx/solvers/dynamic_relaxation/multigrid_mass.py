@@ -25,6 +25,14 @@ size, so neither do κ(M⁻¹K) nor the iteration count.
   re-uses GAMG's interpolation pattern.
 * **A damaged region** (d > 0, `damaged_region_solve`): the finest smoother also solves its
   dofs exactly (`region_smoother.py`); a bulk-only cone otherwise leaves κ(BK) ~800.
+* **The hierarchy kept between solves** (`assemble_for_solve`). A solve starts with the
+  tangent of its start state on the finest level (its smoother, the region's block), but
+  keeps GAMG's aggregates, interpolation and Galerkin coarse operators (their set-up is ~40 %
+  of a mass's cost) while the tangent's energy along a probe, the state of the last full
+  set-up, is within ``HIERARCHY_REUSE``-fold of its energy then. The coarse levels carry the
+  smooth modes, and the state is the smoothest deformation: it measures how far the coarse
+  operators are from the tangent. Within a solve (rule (a), take-backs) every mass is set up
+  in full.
 * **Partitions.** GAMG's aggregates depend on the partition, so under MPI M differs from the
   serial M: the converged answers agree to the tolerance, not the iterates to round-off.
 
@@ -64,6 +72,12 @@ MAX_STIFFENINGS = 3  # heavier masses (rule (a)) before a new V-cycle
 # mid-transient or a new V-cycle started from rest (measured: docs/dynamic-relaxation.md,
 # "The margin θ = 1.2"; θ from 1.1 to 1.3 gave much the same)
 BOUND_THETA = 1.2
+# the hierarchy of the last full set-up is kept at a solve's start while z'Kz is within this
+# factor of its value then (z the state of that set-up). Measured (docs/dynamic-relaxation.md,
+# "The hierarchy kept between solves"): with 2 the iteration counts of the healthy ramp and
+# the keratoconus demo are those of a full set-up at every level (789 -> 786, 671 -> 669);
+# a hierarchy kept for 8 levels regardless cost the ramp's last levels 94 and 89 against 66, 63
+HIERARCHY_REUSE = 2.0
 
 
 class MultigridMass(ScaledMass):
@@ -91,6 +105,9 @@ class MultigridMass(ScaledMass):
         self.diag = None  # no diagonal to show: M is not formed
         self._vectors = None  # the layout the mass was made for
         self._stiffenings = 0  # `stiffen` calls since the last V-cycle
+        self._probe: Optional[PETSc.Vec] = None  # the state of the last full set-up (≠ 0)
+        self._probe_energy = math.nan  # z'Kz then
+        self.hierarchy_reuses = 0  # solves started on a kept hierarchy
 
     def _region(self, dofs) -> Optional[PETSc.IS]:
         """The region's IS: all its dofs on rank 0, none elsewhere (one exact block solve is a
@@ -150,18 +167,64 @@ class MultigridMass(ScaledMass):
     def assemble(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """The V-cycle of the tangent at u, and its scale (r: the residual at u, the start of
         the Lanczos estimate)."""
+        self._reset()
+        self._assemble_tangent(u)
+        self._set_up_cycle(u)
+        self._set_scale(r)
+
+    def assemble_for_solve(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
+        """The mass a solve starts with: the tangent at u on the finest level, on the kept
+        hierarchy while it is close enough (module docstring), else `assemble`'s."""
+        if self._ksp is None or self._probe is None:
+            return self.assemble(u, r)
+        self._reset()
+        self._assemble_tangent(u)
+        energy = self._energy(self._probe)
+        ratio = energy / self._probe_energy if self._probe_energy > 0 else math.inf
+        if not (1.0 / HIERARCHY_REUSE <= ratio <= HIERARCHY_REUSE):
+            self._set_up_cycle(u)
+        else:
+            self._refresh_finest_level()
+            self.hierarchy_reuses += 1
+        self._set_scale(r)
+
+    def _reset(self) -> None:
         self.ready = False
         self._ritz_min = math.nan
         self._stiffenings = 0
         self.slowdown = 1.0
-        self._assemble_tangent(u)
+
+    def _set_up_cycle(self, u: PETSc.Vec) -> None:
+        """GAMG set up in full on the tangent in K; u (≠ 0) becomes the probe."""
         ksp = self._ksp if self._ksp is not None else self._create_ksp()
+        ksp.getPC().setReusePreconditioner(False)
         ksp.setOperators(self.K)
         with petsc_options.scoped(self.prefix, self.ksp_options):
             ksp.setUp()  # GAMG reads its level options here
         if self.region is not None:
             solve_region_in_finest_smoother(ksp, self.region)
-        self._set_scale(r)
+        if u.norm(PETSc.NormType.INFINITY) > 0.0:
+            if self._probe is None:
+                self._probe = u.duplicate()
+            u.copy(self._probe)
+            self._probe_energy = self._energy(self._probe)
+
+    def _refresh_finest_level(self) -> None:
+        """The new K on the finest level only: its smoother reads K itself (the same Mat),
+        the region's block is factored again; the coarse levels stay."""
+        pc = self._ksp.getPC()
+        pc.setReusePreconditioner(True)
+        smoother = pc.getMGSmoother(pc.getMGLevels() - 1).getPC()
+        if smoother.getType() == PETSc.PC.Type.PYTHON:
+            smoother.getPythonContext().setUp(smoother)
+
+    def _energy(self, z: PETSc.Vec) -> float:
+        w = z.duplicate()
+        try:
+            self.K.mult(z, w)
+            return z.dot(w)
+        finally:
+            w.destroy()
 
     def _set_scale(self, r: PETSc.Vec) -> None:
         """c in M = c B⁻¹ from θ ≈ λ_max(BK): the Lanczos estimate or BOUND_THETA."""
@@ -209,9 +272,9 @@ class MultigridMass(ScaledMass):
             x.destroy()
 
     def close(self) -> None:
-        for obj in (self._ksp, self.region):
+        for obj in (self._ksp, self.region, self._probe):
             if obj is not None:
                 obj.destroy()
-        self._ksp = self.region = None
+        self._ksp = self.region = self._probe = None
         self.ready = False
 

@@ -235,7 +235,7 @@ class DynamicRelaxation:
         s.rnorm = s.r.norm()
         s.res_hist.append(s.rnorm)
         if not reuse:
-            self._mass.assemble(s.u, s.r)
+            self._mass.assemble_for_solve(s.u, s.r)
             s.assemblies = 1
         s.r0 = s.r_ref = s.best = s.rate_best = s.rnorm
         if self.monitor is not None:

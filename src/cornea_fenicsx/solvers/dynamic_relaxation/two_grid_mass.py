@@ -142,6 +142,10 @@ class TwoGridMass(MultigridMass):
             ksp.setUp()  # GAMG reads its level options here
         self._set_scale(r)
 
+    def assemble_for_solve(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
+        """Every solve sets the cycle up in full (its coarse tangent is the cycle's own)."""
+        self.assemble(u, r)
+
     def _create_cycle(self, u: PETSc.Vec) -> PETSc.KSP:
         """The KSP whose PC is the cycle (CG for the Lanczos estimate, as the V-cycle mass's)."""
         n, N = u.getLocalSize(), u.getSize()
