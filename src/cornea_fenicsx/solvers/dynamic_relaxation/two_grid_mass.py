@@ -118,6 +118,8 @@ class TwoGridMass(MultigridMass):
         self.diag = None
         self._vectors = None
         self._stiffenings = 0
+        self._probe = None  # (MultigridMass's; every solve sets the cycle up in full here)
+        self.hierarchy_reuses = 0
 
     def assemble(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """The cycle of the tangent at u: the column blocks and the fine action at u, the coarse
