@@ -17,7 +17,7 @@ from cornea_fenicsx.geometry.biconic import CorneaGeometry
 from cornea_fenicsx.geometry.grid import MeshParameters
 from cornea_fenicsx.solvers.dynamic_relaxation import solver as dr_solver
 from cornea_fenicsx.solvers.dynamic_relaxation import step_length
-from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
+from cornea_fenicsx.solvers.dynamic_relaxation.options import STRAIN_LIMIT, DynamicRelaxationOptions
 from cornea_fenicsx.solvers.dynamic_relaxation.step_solver import RelaxationStepSolver
 from cornea_fenicsx.solvers.newton import NewtonSolver
 from cornea_fenicsx.solvers.stepping import ramp
@@ -62,15 +62,10 @@ def test_a_model_without_trusses_takes_every_step_whole(small_model):
 
 
 def test_the_default_limit_is_for_the_cycle_masses_only():
-    assert DynamicRelaxationOptions(mass="multigrid").step_strain_limit == step_length_default()
-    assert DynamicRelaxationOptions(mass="two-grid").step_strain_limit == step_length_default()
+    assert DynamicRelaxationOptions(mass="multigrid").step_strain_limit == STRAIN_LIMIT
+    assert DynamicRelaxationOptions(mass="two-grid").step_strain_limit == STRAIN_LIMIT
     assert DynamicRelaxationOptions(mass="block").step_strain_limit == 0.0
     assert DynamicRelaxationOptions(mass="cfl", strain_limit=0.1).step_strain_limit == 0.1
-
-
-def step_length_default():
-    from cornea_fenicsx.solvers.dynamic_relaxation.options import STRAIN_LIMIT
-    return STRAIN_LIMIT
 
 
 @pytest.mark.serial  # the iterates (and so which steps are shortened) depend on GAMG's partition

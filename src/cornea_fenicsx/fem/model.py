@@ -160,7 +160,8 @@ class CorneaModel(ModelObservables):
         self.set_state(x)
         if self._increment is None:
             self._increment = dolfinx.fem.Function(self.V)
-        dx.copy(self._increment.x.petsc_vec)
+        owned = dx.getArray(readonly=True)  # copied as numpy: no PETSc Vec of the Function's
+        self._increment.x.array[:len(owned)] = owned
         self._increment.x.scatter_forward()
         local = self.trusses.largest_stretch_change(self.u.x.array, self._increment.x.array)
         change = self.comm.allreduce(local, op=MPI.MAX)

@@ -21,10 +21,10 @@ STIFFNESS_DAMPING_MULTIGRID = 0.25
 # barely damped (the decay factor tends to 1 there, whatever c), so they need a wider margin:
 # on the healthy ramp safety 1.1 took 3.6x the iterations of 1.25-1.4 (docs/dynamic-relaxation.md)
 SAFETY, SAFETY_STIFFNESS_DAMPED = 1.1, 1.3
-# strain_limit's default for the cycle masses: a fibril's stiffness changes e-fold per ~0.016 of strain (k2 = 4000),
-# so a step changing a stretch by more than a few of those leaves the stiffness the mass was
-# built for; from rest on the keratoconus cone such steps grew ||R|| 1e139-fold in ten
-# iterations (docs/dynamic-relaxation.md, "Step length")
+# strain_limit's default for the cycle masses: a fibril's stiffness changes e-fold per ~0.016
+# of strain (k2 = 4000), so a step changing a stretch by more than a few of those leaves the
+# stiffness the mass was built for; from rest on the keratoconus cone such steps grew ||R||
+# 1e139-fold in ten iterations (docs/dynamic-relaxation.md, "Step length")
 STRAIN_LIMIT = 0.05
 
 
