@@ -56,11 +56,19 @@ from .region_smoother import solve_region_in_finest_smoother
 # The V-cycle. SOR (PETSc's local symmetric sweep) inside the default Chebyshev level solver:
 # a symmetric smoother, and on the cornea 8x fewer DR iterations than GAMG's default Jacobi
 # (κ(BK) 16 against 125 at 17k dofs; docs/dynamic-relaxation.md).
+# The coarse end: GAMG's graph drops edges weaker than 2 % of the diagonal (the default keeps
+# all), and the coarsening stops at ≤ 400 equations, solved exactly. On the N_M = 26 meshes that
+# is two levels, the coarse one (264 equations on the keratoconus demo) by LU instead of
+# Chebyshev-SOR over 330 equations and an LU of 42: 7 % fewer DR iterations on the keratoconus
+# demo (669 -> 620) and 6 % on the healthy ramp (786 -> 741), for a cheaper V-cycle
+# (docs/dynamic-relaxation.md, "The coarse end of the V-cycle").
 V_CYCLE_OPTIONS = {
     "ksp_type": "cg",
     "pc_type": "gamg",
     "mg_levels_pc_type": "sor",
     "pc_gamg_reuse_interpolation": True,
+    "pc_gamg_threshold": 0.02,
+    "pc_gamg_coarse_eq_limit": 400,
 }
 
 
