@@ -259,7 +259,7 @@ def _two_grid(ksp, prefix: str, mass: str, K, Kc, P, blocks: ColumnBlocks) -> No
     """PCMG on two levels: the fine smoother (none but D⁻¹ for "additive", else Chebyshev on the
     column blocks) and the coarse solve (one V-cycle of K_c, or LU of K_c or of P^T K P)."""
     from cornea_fenicsx.solvers import petsc_options
-    from cornea_fenicsx.solvers.dynamic_relaxation.multigrid_mass import V_CYCLE_OPTIONS
+    from cornea_fenicsx.solvers.dynamic_relaxation.two_grid_mass import COARSE_OPTIONS
     from petsc4py import PETSc
 
     pc = ksp.getPC()
@@ -283,7 +283,7 @@ def _two_grid(ksp, prefix: str, mass: str, K, Kc, P, blocks: ColumnBlocks) -> No
         coarse.setType("preonly")
         coarse.getPC().setType("lu")
     else:
-        with petsc_options.scoped(coarse.getOptionsPrefix(), {**V_CYCLE_OPTIONS, "ksp_type": "preonly"}):
+        with petsc_options.scoped(coarse.getOptionsPrefix(), COARSE_OPTIONS):  # the shipped mass's
             coarse.setFromOptions()
     smoother = pc.getMGSmoother(1)
     smoother.setOperators(ksp.getOperators()[0], K)

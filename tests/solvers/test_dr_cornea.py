@@ -154,17 +154,10 @@ def test_stiffness_damping_halves_the_v_cycle_iterations_at_the_stability_edge(n
     """Without the margin (θ = 1: the mass puts the top of the spectrum at the stability edge)
     the Rayleigh quotient reads the top and Rayleigh damping over-damps the slow modes. With the
     top damped by β (given, or the automatic one) it finds the slowest mode: the healthy ramp
-    takes 1,043 iterations instead of 2,091 serially (1,501 on 2 ranks), although the masses are
-    (1 + 2β)·1.3/1.1 = 1.8x heavier. Both agree with Newton.
-
-    On the V-cycle with GAMG's own coarse end (no graph threshold, coarsening to 50 equations):
-    its λ_max(BK) is at 1, the edge. With the V-cycle's coarse end (an exact solve of ≤ 400
-    equations) λ_max(BK) is lower and even θ = 0.9 stays clear of it (825 iterations with β = 0,
-    779 with 0.25): nothing to damp there."""
+    takes 789 iterations instead of 1,301 serially (on GAMG's own coarse end, before 2026-12-22:
+    1,043 instead of 2,091, 1,501 on 2 ranks), although the masses are (1 + 2β)·1.3/1.1 = 1.8x
+    heavier. Both agree with Newton."""
     monkeypatch.setattr(multigrid_mass, "BOUND_THETA", 1.0)
-    gamg_coarse_end = {k: v for k, v in multigrid_mass.V_CYCLE_OPTIONS.items()
-                       if k not in ("pc_gamg_threshold", "pc_gamg_coarse_eq_limit")}
-    monkeypatch.setattr(multigrid_mass.MultigridMass, "ksp_options", gamg_coarse_end)
     counts, omegas, _ = _beta_counts(newton_healthy, (0.0, 0.25, None))
     assert counts[0.25] < 0.75 * counts[0.0], counts
     assert counts[None] < 0.75 * counts[0.0], counts  # the automatic β, switched on at level 1

@@ -2,11 +2,17 @@
 back"). From rest at 30 mmHg on the healthy quarter model (26 x 3) the V-cycle mass, built where
 the collagen is slack, lets the first steps stretch fibrils into their exponential stiffening:
 ||R|| jumps ~190x in one iteration, then to ~1e56. Taken back, the one load step converges to
-Newton's answer; without take-backs the same step diverges."""
+Newton's answer; without take-backs the same step diverges.
+
+The V-cycle here has GAMG's own coarse end (coarsening to 50 equations). With the V-cycle
+mass's default coarse end (≤ 400 equations solved exactly) the same step jumps further, to
+1e19 at the 4th iteration and to inf at the 10th, past the three take-backs: there the strain
+limit, the default, is what converges it (test_dr_step_length.py)."""
 
 import numpy as np
 import pytest
 
+from cornea_fenicsx.solvers.dynamic_relaxation import multigrid_mass
 from cornea_fenicsx.solvers.dynamic_relaxation import solver as dr_solver
 from cornea_fenicsx.solvers.dynamic_relaxation import step_length
 from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
@@ -18,6 +24,13 @@ IOP = 30.0
 # without the strain limit, which keeps these steps short enough not to jump at all
 # (test_dr_step_length.py): here the take-backs are the only guard
 OPTIONS = DynamicRelaxationOptions(mass="multigrid", rtol=1e-8, strain_limit=0.0)
+
+
+@pytest.fixture(autouse=True)
+def gamg_coarse_end(monkeypatch):
+    """The V-cycle mass on GAMG's own coarse end (module docstring)."""
+    monkeypatch.setattr(multigrid_mass.MultigridMass, "ksp_options",
+                        multigrid_mass.V_CYCLE_GAMG_COARSE_END)
 
 
 def _relax_from_rest(model):

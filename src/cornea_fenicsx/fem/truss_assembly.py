@@ -42,6 +42,13 @@ from .dofmap import GridDofMap, owned_grid_cells
 DIRECT_INSERTION_ABOVE = 250_000  # trusses on a rank (~100k dofs of the quarter model): beyond, memory first
 TANGENT_CHUNK = 1 << 16           # trusses whose 6x6 blocks are evaluated at once (~20 MB of blocks)
 RESIDUAL_CHUNK = 1 << 18          # trusses whose forces are evaluated at once (~35 MB of temporaries)
+_ONES3 = np.ones(3)
+
+
+def _row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of two (n, 3) arrays. As a matrix-vector product with ones: ~4x
+    faster than einsum's "ij,ij->i", whose inner loop over three columns is the slow part."""
+    return (a * b) @ _ONES3
 
 
 class TrussAssembler:
@@ -140,7 +147,7 @@ class TrussAssembler:
     def _add_forces(self, b_local, u_local, start: int, stop: int, law) -> None:
         """b += the forces of trusses start..stop−1 (residual order, one law)."""
         d = self._edges(u_local, start, stop)
-        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        length = np.sqrt(_row_dots(d, d))
         m = len(b_local)
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: see _tangent_chunks
             stress = law.stress(length / self.L[start:stop])
@@ -158,9 +165,9 @@ class TrussAssembler:
             d = self._edges(u_local, start, stop)
             step = (np.take(du_local, self._flat_b[3 * start:3 * stop])
                     - np.take(du_local, self._flat_a[3 * start:3 * stop])).reshape(-1, 3)
-            before = np.sqrt(np.einsum("ij,ij->i", d, d))
+            before = np.sqrt(_row_dots(d, d))
             d += step
-            change = np.abs(np.sqrt(np.einsum("ij,ij->i", d, d)) - before) / self.L[start:stop]
+            change = np.abs(np.sqrt(_row_dots(d, d)) - before) / self.L[start:stop]
             worst = max(worst, float(change.max()))
         return worst
 
@@ -179,14 +186,14 @@ class TrussAssembler:
         d = self._edges(u_local, start, stop)
         a, b = self._flat_a[3 * start:3 * stop], self._flat_b[3 * start:3 * stop]
         dw = (np.take(w_local, b) - np.take(w_local, a)).reshape(-1, 3)
-        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        length = np.sqrt(_row_dots(d, d))
         d /= length[:, None]  # n
         area, rest = self.A[start:stop], self.L[start:stop]
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite on purpose: _tangent_chunks
             stretch = length / rest
             beta = law.stress(stretch) * area / length
             alpha = law.stiffness(stretch) * area / rest
-            along = (alpha - beta) * np.einsum("ij,ij->i", d, dw)
+            along = (alpha - beta) * _row_dots(d, dw)
             dw *= beta[:, None]
             d *= along[:, None]
             dw += d

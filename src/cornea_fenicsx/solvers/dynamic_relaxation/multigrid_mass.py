@@ -56,20 +56,21 @@ from .region_smoother import solve_region_in_finest_smoother
 # The V-cycle. SOR (PETSc's local symmetric sweep) inside the default Chebyshev level solver:
 # a symmetric smoother, and on the cornea 8x fewer DR iterations than GAMG's default Jacobi
 # (κ(BK) 16 against 125 at 17k dofs; docs/dynamic-relaxation.md).
-# The coarse end: GAMG's graph drops edges weaker than 2 % of the diagonal (the default keeps
-# all), and the coarsening stops at ≤ 400 equations, solved exactly. On the N_M = 26 meshes that
-# is two levels, the coarse one (264 equations on the keratoconus demo) by LU instead of
-# Chebyshev-SOR over 330 equations and an LU of 42: 7 % fewer DR iterations on the keratoconus
-# demo (669 -> 620) and 6 % on the healthy ramp (786 -> 741), for a cheaper V-cycle
-# (docs/dynamic-relaxation.md, "The coarse end of the V-cycle").
-V_CYCLE_OPTIONS = {
+# That V-cycle with GAMG's own coarse end (no graph threshold, coarsening to 50 equations):
+# the two-grid mass's coarse solve, measured so up to 1M dofs.
+V_CYCLE_GAMG_COARSE_END = {
     "ksp_type": "cg",
     "pc_type": "gamg",
     "mg_levels_pc_type": "sor",
     "pc_gamg_reuse_interpolation": True,
-    "pc_gamg_threshold": 0.02,
-    "pc_gamg_coarse_eq_limit": 400,
 }
+# The V-cycle mass's coarse end: the coarsening stops at ≤ 400 equations, solved exactly. On
+# the N_M = 26 meshes that is two levels, the coarse one (330 equations on the keratoconus demo)
+# by LU instead of Chebyshev-SOR and an LU of 42 equations below it: 6 % fewer DR iterations on
+# the keratoconus demo (669 -> 631), for a cheaper V-cycle (docs/dynamic-relaxation.md, "The
+# coarse end of the V-cycle"; a graph threshold of 0.02 as well, 620 there, cost 24 % more
+# iterations at 1M dofs)
+V_CYCLE_OPTIONS = {**V_CYCLE_GAMG_COARSE_END, "pc_gamg_coarse_eq_limit": 400}
 
 
 MAX_STIFFENINGS = 3  # heavier masses (rule (a)) before a new V-cycle

@@ -27,9 +27,12 @@ from petsc4py import PETSc
 
 from .state import SolveState
 
-# ‖R‖₂ at a mass's first stiffening over ‖R‖₂ when it is replaced (a new V-cycle costs ~10
-# iterations; 1e-3 gave 116 iterations against 1e-2's 110 on the keratoconus demo's first level)
-SETTLED = 1e-2
+# ‖R‖₂ when a stiffened mass is replaced over ‖R‖₂ at its first stiffening. A new V-cycle costs
+# ~10 iterations; a heavier mass kept creeps (ω₀ ∝ 1/√mass). One level from rest to 15 mmHg,
+# 26 x 3, 60 x 5, 120 x 5: 103, 96, 79 iterations with 0.1; 123, 143, 95 with 1e-2 (the 60 x 5
+# mass 4.7x heavier after a jump, then 50 iterations at a rate of 0.93); 0.3 and 1e-3 were no
+# better on keratoconus (docs/dynamic-relaxation.md, "Step length")
+SETTLED = 0.1
 
 LimitedFractionFn = Callable[[PETSc.Vec, PETSc.Vec, float], float]
 

@@ -35,14 +35,16 @@ import numpy as np
 from petsc4py import PETSc
 
 from .. import petsc_options
-from .multigrid_mass import V_CYCLE_OPTIONS, MultigridMass
+from .multigrid_mass import V_CYCLE_GAMG_COARSE_END, MultigridMass
 from .options import DynamicRelaxationOptions
 
 # the coarse solve: one V-cycle of the coarse tangent, as the V-cycle mass's (preonly: one
 # application); the fine smoother: Chebyshev steps on the column blocks, their interval
 # [0.1, 1.1] of the top eigenvalue of D⁻¹K (GAMG's default smoothing interval), estimated by
-# CG (D⁻¹K is self-adjoint in D: fewer work vectors than the default GMRES keeps)
-COARSE_OPTIONS = {**V_CYCLE_OPTIONS, "ksp_type": "preonly"}
+# CG (D⁻¹K is self-adjoint in D: fewer work vectors than the default GMRES keeps). The coarse
+# V-cycle keeps GAMG's own coarse end: this mass was measured so up to 1M dofs, and the V-cycle
+# mass's coarse end was tuned on fine levels
+COARSE_OPTIONS = {**V_CYCLE_GAMG_COARSE_END, "ksp_type": "preonly"}
 SMOOTHING_STEPS = 2
 SMOOTHER_OPTIONS = {"ksp_chebyshev_esteig": "0,0.1,0,1.1", "esteig_ksp_type": "cg"}
 BLOCKS_AT_ONCE = 1 << 12  # column blocks inverted at once (~10 MB of temporaries at N_L = 5)
