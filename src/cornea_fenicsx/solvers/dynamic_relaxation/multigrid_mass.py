@@ -67,9 +67,9 @@ V_CYCLE_GAMG_COARSE_END = {
 # The V-cycle mass's coarse end: the coarsening stops at ≤ 400 equations, solved exactly. On
 # the N_M = 26 meshes that is two levels, the coarse one (330 equations on the keratoconus demo)
 # by LU instead of Chebyshev-SOR and an LU of 42 equations below it: 6 % fewer DR iterations on
-# the keratoconus demo (669 -> 631), for a cheaper V-cycle (docs/dynamic-relaxation.md, "The
-# coarse end of the V-cycle"; a graph threshold of 0.02 as well, 620 there, cost 24 % more
-# iterations at 1M dofs)
+# the keratoconus demo (669 -> 631) and 2 % on the healthy ramp (786 -> 767), for a cheaper
+# V-cycle, and the same 151 at 1M dofs (docs/dynamic-relaxation.md, "The coarse end of the
+# V-cycle"; a graph threshold of 0.02 as well gave 620 there but 187 at 1M)
 V_CYCLE_OPTIONS = {**V_CYCLE_GAMG_COARSE_END, "pc_gamg_coarse_eq_limit": 400}
 
 

@@ -38,12 +38,12 @@ from .. import petsc_options
 from .multigrid_mass import V_CYCLE_GAMG_COARSE_END, MultigridMass
 from .options import DynamicRelaxationOptions
 
-# the coarse solve: one V-cycle of the coarse tangent, as the V-cycle mass's (preonly: one
-# application); the fine smoother: Chebyshev steps on the column blocks, their interval
-# [0.1, 1.1] of the top eigenvalue of D⁻¹K (GAMG's default smoothing interval), estimated by
-# CG (D⁻¹K is self-adjoint in D: fewer work vectors than the default GMRES keeps). The coarse
-# V-cycle keeps GAMG's own coarse end: this mass was measured so up to 1M dofs, and the V-cycle
-# mass's coarse end was tuned on fine levels
+# the coarse solve: one V-cycle of the coarse tangent with the V-cycle mass's smoother (preonly:
+# one application), but GAMG's own coarse end: this mass was measured so up to 1M dofs, and the
+# V-cycle mass's limit of 400 equations was chosen on fine grids; the fine smoother: Chebyshev
+# steps on the column blocks, their interval [0.1, 1.1] of the top eigenvalue of D⁻¹K (GAMG's
+# default smoothing interval), estimated by CG (D⁻¹K is self-adjoint in D: fewer work vectors
+# than the default GMRES keeps)
 COARSE_OPTIONS = {**V_CYCLE_GAMG_COARSE_END, "ksp_type": "preonly"}
 SMOOTHING_STEPS = 2
 SMOOTHER_OPTIONS = {"ksp_chebyshev_esteig": "0,0.1,0,1.1", "esteig_ksp_type": "cg"}
