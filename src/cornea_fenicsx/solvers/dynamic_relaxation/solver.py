@@ -58,6 +58,9 @@ Damping (``options.damping``)
     κ(M⁻¹K) is small (the V-cycle mass: ~20) the fast and slow modes die out at similar
     rates, Δu never becomes the lowest mode and the Rayleigh quotient sees the top of the
     spectrum (ω₀Δt ≈ 1.8 on the cornea): it then over-damps the slow modes, and this does not.
+With the V-cycle masses ("multigrid", "two-grid") both viscous dampings take, once
+‖R‖₂ < 0.1 ‖R⁰‖₂, the c that critically damps ω₀ in the discrete recurrence instead of c = 2ω₀
+(the continuous one's): cΔt = ω₀Δt √(4 − ω₀²Δt²) for β = 0 (`critical_damping.py`).
 ``"kinetic"``  no viscous damping (c = 0); the kinetic energy ½ vᵀMv of every half-step
     velocity is tracked and when it decreases (a peak was passed at the previous sample) the
     displacement is moved back to the peak, u ← u^n − ½Δt v^{n−½} (Barnes' correction
@@ -107,11 +110,12 @@ import numpy as np
 from petsc4py import PETSc
 
 from ...errors import InputError
+from .critical_damping import TAIL as DAMPING_TAIL, viscous_damping
 from .exits import exit_reason
 from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
 from .multigrid_mass import MultigridMass
 from .two_grid_mass import TwoGridMass
-from .options import DynamicRelaxationOptions
+from .options import CYCLE_MASSES, DynamicRelaxationOptions
 from .state import DRResult, SolveState
 from .step_length import LimitedFractionFn, limit_step, note_stiffening, settled
 from .stiffness_damping import BETA_WINDOW, TAIL, overdamped
@@ -173,6 +177,9 @@ class DynamicRelaxation:
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm
         self.cfl_mass, self.monitor, self.K = cfl_mass, monitor, tangent_matrix
         self.stretch_limited_fraction = stretch_limited_fraction
+        # the cycle masses' tails take the discrete critical damping (critical_damping.py);
+        # the paper's masses keep its c = 2ω₀ (MODEL.md §6), the same where ω₀Δt is small
+        self._discrete_damping = options.mass in CYCLE_MASSES
         # β in force: from the start, or (automatic) once a solve shows over-damping
         self._beta = 0.0 if options.stiffness_damping_auto else options.stiffness_damping_ratio
 
@@ -367,11 +374,13 @@ class DynamicRelaxation:
             self._acceleration(s)
 
     def _damped_step(self, s: SolveState) -> None:
-        """v^{n+½} with damping c = 2ω₀, ω₀ the Rayleigh quotient's (none before the first
-        estimate) or, for damping="spectral", the mass's Lanczos estimate."""
+        """v^{n+½} with the damping that critically damps ω₀ (c = 2ω₀ in a solve's transient:
+        `critical_damping.py`), ω₀ the Rayleigh quotient's (none before the first estimate)
+        or, for damping="spectral", the mass's Lanczos estimate."""
         omega = self._mass.lowest_frequency if s.spectral else math.nan
         omega = omega if math.isfinite(omega) else s.omega  # no Ritz value: the Rayleigh ω₀
-        cdt = 2.0 * omega * s.dt if math.isfinite(omega) else 0.0
+        in_tail = self._discrete_damping and s.rnorm < DAMPING_TAIL * s.r0
+        cdt = viscous_damping(omega * s.dt, s.beta, in_tail) if math.isfinite(omega) else 0.0
         cdt = min(cdt, self.options.damping_limit)
         b, a = 2.0 * s.dt / (2.0 + cdt), (2.0 - cdt) / (2.0 + cdt)
         s.v.axpby(b, a, s.acc)
