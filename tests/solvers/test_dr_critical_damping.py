@@ -5,7 +5,7 @@ import pytest
 from petsc4py import PETSc
 
 from cornea_fenicsx.solvers.dynamic_relaxation import solver as dr_solver
-from cornea_fenicsx.solvers.dynamic_relaxation.critical_damping import critical_damping, viscous_damping
+from cornea_fenicsx.solvers.dynamic_relaxation.critical_damping import critical_damping, steady, viscous_damping
 from cornea_fenicsx.solvers.dynamic_relaxation.options import DynamicRelaxationOptions
 
 from test_dynamic_relaxation import fixed_fixed_chain, gather
@@ -45,6 +45,15 @@ def test_critical_damping_closed_form_and_limits():
     assert viscous_damping(2.1, 0.0, in_tail=True) == pytest.approx(4.2)  # then c = 2ω
     assert viscous_damping(0.457, 0.0, in_tail=False) == pytest.approx(0.914)  # the transient
     assert viscous_damping(0.457, 0.0, in_tail=True) == pytest.approx(0.457 * np.sqrt(4 - 0.457**2))
+
+
+def test_steady_frequency():
+    """The tail's test: the last 4 Rayleigh ω₀ within 2 % (the keratoconus tails: 0.457-0.462)."""
+    assert steady([1.7, 0.9, 0.457, 0.459, 0.462, 0.461])
+    assert not steady([1.586, 0.678, 0.583, 0.502, 0.471, 0.461])  # a transient
+    assert not steady([0.46, 0.46, 0.46])  # too few
+    assert not steady([0.0, 0.0, 0.0, 0.0])
+    assert not steady([0.46, 0.46, 0.46, 0.50])
 
 
 def test_discrete_critical_damping_shortens_the_v_cycle_tail(monkeypatch):

@@ -521,7 +521,7 @@ def test_multigrid_mass_solves_the_chain_with_mesh_independent_iterations():
     """mass="multigrid" (a GAMG V-cycle as M⁻¹): the linear chain's solution K⁻¹F, and an
     iteration count bounded as n grows 80-fold, where the Gershgorin mass's grows like n²
     (κ(M⁻¹K) ~ n² for the chain: its lowest mode ω₁ ~ 1/n). Measured at n = 50, 400, 4,000:
-    65, 129, 99 serially, 65, 129, 101 on 2 ranks (at n = 400 the hierarchy is two levels, the
+    66, 129, 100 serially, 66, 129, 102 on 2 ranks (at n = 400 the hierarchy is two levels, the
     coarse one solved exactly; the chain's is the worst of them)."""
     comm = PETSc.COMM_WORLD
     multigrid = DynamicRelaxationOptions(rtol=1e-10, mass="multigrid", mass_scale="lanczos",

@@ -16,12 +16,15 @@ c = 2ω is that root only as ωΔt → 0: x = 2ωΔt √(1 − ω²Δt²/4). Abo
 separates fast: with the V-cycle mass the slowest mode has ωΔt ≈ 0.45 in the tail of a solve,
 where c = 2ω gives it the root 0.687 and this damping, 2.6 % lighter, 0.620 (the slow root of
 an over-damped mode moves like the square root of the excess damping). Measured, the keratoconus demo
-took 598 DR iterations against 634, the healthy ramp 734 against 767, one level to 15 mmHg on
-120 × 5 71 against 79 (docs/dynamic-relaxation.md, "Damping").
+took 602 DR iterations against 634, the healthy ramp 739 against 767, one level to 15 mmHg on
+120 × 5 (67k dofs) 72 against 79, at 255k 94 against 101, at 1M 151 as before
+(docs/dynamic-relaxation.md, "Damping").
 
-In the transient of a solve's start (‖R‖₂ ≥ TAIL ‖R⁰‖₂) the damping stays c = 2ω: the lighter
-damping let the first steps from rest overshoot into stiffening collagen (60 × 5 from rest:
-124 iterations against 96, a step taken back and a 1.6× heavier mass).
+Only in a solve's tail: ‖R‖₂ < TAIL ‖R⁰‖₂ and the Rayleigh ω₀ steady (`steady`: Δu is then one
+mode, so ω₀ is its frequency); elsewhere c = 2ω, on the over-damped side. From the first step
+the lighter damping let the steps from rest overshoot into stiffening collagen (60 × 5: 124
+iterations against 96, a step taken back and a 1.6× heavier mass); with the residual test
+alone the 1M level entered the "tail" within a transient and took 188 iterations against 151.
 """
 
 from __future__ import annotations
@@ -29,7 +32,16 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-TAIL = 0.1  # ‖R‖₂ below this fraction of the solve's ‖R⁰‖₂: the discrete critical damping
+TAIL = 0.1  # ‖R‖₂ below this fraction of the solve's ‖R⁰‖₂: the discrete critical damping ...
+STEADY_WINDOW, STEADY_TOL = 3, 0.02  # ... while the last 3 steps' ω₀ agree to 2 %
+
+
+def steady(omegas: list, window: int = STEADY_WINDOW, tol: float = STEADY_TOL) -> bool:
+    """The last `window` + 1 Rayleigh ω₀ agree to `tol` (relative): Δu has become one mode."""
+    recent = omegas[-window - 1:]
+    if len(recent) <= window or not min(recent) > 0.0:
+        return False
+    return max(recent) - min(recent) <= tol * min(recent)
 
 
 def critical_damping(omega_dt: float, beta: float = 0.0) -> Optional[float]:

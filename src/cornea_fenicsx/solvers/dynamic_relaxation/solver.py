@@ -110,7 +110,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from ...errors import InputError
-from .critical_damping import TAIL as DAMPING_TAIL, viscous_damping
+from .critical_damping import TAIL as DAMPING_TAIL, steady, viscous_damping
 from .exits import exit_reason
 from .mass import FictitiousMass, MassFn, NonFiniteTangent, TangentFn  # noqa: F401 (re-export)
 from .multigrid_mass import MultigridMass
@@ -379,7 +379,7 @@ class DynamicRelaxation:
         or, for damping="spectral", the mass's Lanczos estimate."""
         omega = self._mass.lowest_frequency if s.spectral else math.nan
         omega = omega if math.isfinite(omega) else s.omega  # no Ritz value: the Rayleigh ω₀
-        in_tail = self._discrete_damping and s.rnorm < DAMPING_TAIL * s.r0
+        in_tail = self._discrete_damping and s.rnorm < DAMPING_TAIL * s.r0 and steady(s.om_hist)
         cdt = viscous_damping(omega * s.dt, s.beta, in_tail) if math.isfinite(omega) else 0.0
         cdt = min(cdt, self.options.damping_limit)
         b, a = 2.0 * s.dt / (2.0 + cdt), (2.0 - cdt) / (2.0 + cdt)
