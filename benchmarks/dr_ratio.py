@@ -80,7 +80,7 @@ def plot(rows: list[dict], path: Path) -> None:
     """The ratio of every pass, outputs off and on, wall and CPU time, against the 2x."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6, 3.6), layout="constrained")
+    fig = Figure(figsize=(6, 4.2), layout="constrained")
     ax = fig.subplots()
     for colour, outputs in enumerate(OUTPUTS):
         for column, style in (("wall_s", "o-"), ("cpu_s", "s:")):
@@ -92,7 +92,7 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set(xlabel="pass", ylabel="DR / Newton + LU",
            title="keratoconus demo, whole run, equal tolerance")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, ncols=2, loc="upper center", bbox_to_anchor=(0.5, -0.2))  # below: no point hidden
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=110)
     tmp.replace(path)
