@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runner import ROOT, progress, run_cornea, warm_meshes  # noqa: E402
+from _runner import ROOT, progress, run_cornea, warm_meshes, write_notes_csv  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "out"
 CSV = OUT / "dr_ratio.csv"
@@ -98,15 +98,6 @@ def plot(rows: list[dict], path: Path) -> None:
     tmp.replace(path)
 
 
-def write_csv(rows: list[dict], path: Path) -> None:
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--passes", type=int, default=5, help="interleaved passes (>= 1)")
@@ -126,7 +117,7 @@ def main(argv=None) -> int:
         progress(f"dr_ratio: pass {k + 1} of {args.passes}")
         rows += run_pass(k)
         print(" ".join(f"{r['method']}/{r['outputs']} {r['wall_s']:.2f} s" for r in rows[-4:]), flush=True)
-    write_csv(rows, CSV)
+    write_notes_csv(CSV, rows, FIELDS, notes=[])
     report(rows)
     plot(rows, FIGURE)
     print(f"wrote {CSV} and {FIGURE}")
