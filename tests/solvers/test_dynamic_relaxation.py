@@ -580,3 +580,25 @@ def test_overdamped_decides_by_the_decay_rate_against_omega():
     assert not overdamped(list(np.exp(-0.33 * k)), [0.2] * len(k), dt=2.0)
     assert not overdamped(list(np.exp(-0.0105 * k[:BETA_WINDOW])), [0.33] * BETA_WINDOW, dt=1.0)
     assert not overdamped([1.0] * BETA_WINDOW + [0.0], [0.33] * BETA_WINDOW, dt=1.0)
+
+
+@pytest.mark.parametrize("scale", ["bound", "lanczos"])
+def test_multigrid_mass_floor_is_learnt_per_solve_with_the_bound(scale):
+    """A floor rule (a) learnt in one solve (here: set by hand, 100x the scale) binds the next
+    solve's V-cycle only for mass_scale = "lanczos", whose estimate may fall short again; with
+    the "bound" the next solve starts from the bound of its own tangent: the same scale and
+    iterations as a fresh solver (keratoconus with the predictor off: one level's ω²Δt² = 101
+    once made the six later levels ~1,000 iterations each)."""
+    comm = PETSc.COMM_WORLD
+    opts = DynamicRelaxationOptions(rtol=1e-10, mass="multigrid", mass_scale=scale)
+    chain = fixed_fixed_chain(comm, n=60)
+    dr = chain.solver(opts)
+    first = dr.solve(chain.vec(), chain.F.norm())
+    dr.fictitious_mass.scale_floor = 100.0 * first.mass_scale
+    again = dr.solve(chain.vec(), chain.F.norm())
+    dr.close()
+    assert first.converged and again.converged
+    if scale == "bound":
+        assert again.mass_scale == first.mass_scale and again.iterations == first.iterations
+    else:
+        assert again.mass_scale >= 100.0 * first.mass_scale and again.iterations > 3 * first.iterations

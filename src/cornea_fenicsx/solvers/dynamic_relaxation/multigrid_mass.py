@@ -184,6 +184,7 @@ class MultigridMass(ScaledMass):
     def assemble_for_solve(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """The mass a solve starts with: the tangent at u on the finest level, on the kept
         hierarchy while it is close enough (module docstring), else `assemble`'s."""
+        self._forget_scale_floor()
         if self._ksp is None or self._probe is None:
             return self.assemble(u, r)
         self._reset()
@@ -196,6 +197,16 @@ class MultigridMass(ScaledMass):
             self._refresh_finest_level()
             self.hierarchy_reuses += 1
         self._set_scale(r)
+
+    def _forget_scale_floor(self) -> None:
+        """With mass_scale = "bound" a solve starts without the floor rule (a) learnt in earlier
+        solves: the bound holds for the tangent of its own start state, and an instability met
+        at another state would keep every later mass heavier (keratoconus with the predictor
+        off: ω²Δt² = 101 at 6 mmHg made the six later levels' masses 290× heavier, ~1,000
+        iterations each against ~80). A Lanczos scale keeps its floor (the estimate may fall
+        short again)."""
+        if self.options.mass_scale == "bound":
+            self.scale_floor = 0.0
 
     def _reset(self) -> None:
         self.ready = False

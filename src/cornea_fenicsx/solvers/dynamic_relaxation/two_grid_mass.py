@@ -148,6 +148,7 @@ class TwoGridMass(MultigridMass):
 
     def assemble_for_solve(self, u: PETSc.Vec, r: PETSc.Vec) -> None:
         """Every solve sets the cycle up in full (its coarse tangent is the cycle's own)."""
+        self._forget_scale_floor()
         self.assemble(u, r)
 
     def _create_cycle(self, u: PETSc.Vec) -> PETSc.KSP:
