@@ -58,9 +58,9 @@ Damping (``options.damping``)
     κ(M⁻¹K) is small (the V-cycle mass: ~20) the fast and slow modes die out at similar
     rates, Δu never becomes the lowest mode and the Rayleigh quotient sees the top of the
     spectrum (ω₀Δt ≈ 1.8 on the cornea): it then over-damps the slow modes, and this does not.
-With the V-cycle masses ("multigrid", "two-grid") both viscous dampings take, once
-‖R‖₂ < 0.1 ‖R⁰‖₂, the c that critically damps ω₀ in the discrete recurrence instead of c = 2ω₀
-(the continuous one's): cΔt = ω₀Δt √(4 − ω₀²Δt²) for β = 0 (`critical_damping.py`).
+With the V-cycle masses ("multigrid", "two-grid") both viscous dampings take, in a solve's
+tail (‖R‖₂ < 0.1 ‖R⁰‖₂ and the Rayleigh ω₀ steady), the c that critically damps ω₀ in the
+discrete recurrence instead of c = 2ω₀: cΔt = ω₀Δt √(4 − ω₀²Δt²) for β = 0 (`critical_damping.py`).
 ``"kinetic"``  no viscous damping (c = 0); the kinetic energy ½ vᵀMv of every half-step
     velocity is tracked and when it decreases (a peak was passed at the previous sample) the
     displacement is moved back to the peak, u ← u^n − ½Δt v^{n−½} (Barnes' correction
@@ -177,8 +177,7 @@ class DynamicRelaxation:
         self.residual, self.tangent, self.options, self.comm = residual, tangent, options, comm
         self.cfl_mass, self.monitor, self.K = cfl_mass, monitor, tangent_matrix
         self.stretch_limited_fraction = stretch_limited_fraction
-        # the cycle masses' tails take the discrete critical damping (critical_damping.py);
-        # the paper's masses keep its c = 2ω₀ (MODEL.md §6), the same where ω₀Δt is small
+        # the cycle masses' tails: the discrete critical damping; the paper's: c = 2ω₀ (MODEL.md §6)
         self._discrete_damping = options.mass in CYCLE_MASSES
         # β in force: from the start, or (automatic) once a solve shows over-damping
         self._beta = 0.0 if options.stiffness_damping_auto else options.stiffness_damping_ratio
